@@ -1,0 +1,542 @@
+"""Experiment configuration: YAML -> validated, frozen dataclasses.
+
+A config describes one navigation task completely (arena, robot, sensors, RL inputs and RBF grid,
+rewards, learner constants, exploration, ICO, final-output clips, experiment conditions). Loading
+checks every key: unknown keys, wrong types, out-of-range values and inconsistent references raise
+:class:`ConfigError` naming the key path (``arena.landmarks[2].radius``) and the reason.
+
+Numbers follow ``shared/spec/original-system.md`` (the authors' code). Units: metres, seconds,
+radians unless a field says otherwise; NIMM distances are the original quadratic sensor units
+(m^2/1000), AMOS distances are 0.1 * metres.
+
+:func:`load_config` accepts a name (``exp1`` -> ``configs/exp1.yaml``) or a path, plus
+``key=value`` overrides (``exploration.zeta=0.3``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import os
+import types
+import typing
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Optional
+
+import yaml
+
+__all__ = [
+    "ConfigError",
+    "Config",
+    "load_config",
+    "config_from_dict",
+    "apply_overrides",
+    "config_to_dict",
+    "CONFIG_DIR",
+]
+
+CONFIG_DIR = Path(__file__).resolve().parent.parent / "configs"
+_PACKAGED_CONFIGS = Path(__file__).resolve().parent / "configs"
+
+
+class ConfigError(ValueError):
+    """A configuration problem; the message names the key path and the reason."""
+
+
+def _f(default=dataclasses.MISSING, *, lo=None, hi=None, choices=None, lo_open=False, doc=""):
+    """A dataclass field with validation metadata (inclusive range lo..hi, or choices)."""
+    md = {"lo": lo, "hi": hi, "choices": choices, "lo_open": lo_open, "doc": doc}
+    if isinstance(default, (list, dict)):
+        raise TypeError("use tuples for defaults")
+    return field(default=default, metadata=md)
+
+
+# --------------------------------------------------------------------------------------------
+# Schema
+# --------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True, kw_only=True)
+class BoxCfg:
+    """A fixed rectangular obstacle; yaw is counter-clockwise about z."""
+
+    centre: tuple[float, float]
+    size: tuple[float, float] = _f(doc="length along the box x axis, width (m)")
+    yaw_deg: float = _f(0.0, lo=-360.0, hi=360.0)
+    height: float = _f(1.0, lo=0.0, lo_open=True)
+
+
+@dataclass(frozen=True, kw_only=True)
+class LandmarkCfg:
+    """A sphere the robot can sense (subgoal, goal or transmitter). Spheres never block."""
+
+    name: str
+    position: tuple[float, float]
+    height: float = _f(doc="centre height above ground (m)")
+    radius: float = _f(0.5, lo=0.0, lo_open=True)
+    role: str = _f("subgoal", choices=("subgoal", "goal", "transmitter", "unused"))
+    bearing_reset: bool = _f(True, doc="reset this landmark's bearing low-pass each trial")
+
+
+@dataclass(frozen=True, kw_only=True)
+class ArenaCfg:
+    x_range: tuple[float, float] = _f(doc="inner wall faces, west and east (m)")
+    y_range: tuple[float, float] = _f(doc="inner wall faces, south and north (m)")
+    landmarks: tuple[LandmarkCfg, ...]
+    sequence: tuple[str, ...] = _f(doc="ordered subgoal names; the last one is the final goal")
+    wall_thickness: float = _f(0.5, lo=0.0, lo_open=True)
+    wall_height: float = _f(0.5, lo=0.0, lo_open=True)
+    boxes: tuple[BoxCfg, ...] = ()
+
+
+@dataclass(frozen=True, kw_only=True)
+class RobotCfg:
+    kind: str = _f(choices=("nimm", "amos"))
+    dt: float = _f(lo=1e-4, hi=1.0, doc="control period (s)")
+    speed: float = _f(lo=0.0, lo_open=True, doc="forward speed (m/s) at u = 0")
+    turn_rate: float = _f(lo=0.0, doc="yaw rate per unit u (rad/s), clockwise for u > 0")
+    start: tuple[float, float, float] = _f(doc="x (m), y (m), heading (deg, CCW from +x)")
+    speed_drop: float = _f(0.0, lo=0.0, hi=1.0, doc="v = speed * (1 - speed_drop * |u|)")
+    body_radius: float = _f(0.5, lo=0.0, lo_open=True, doc="collision radius (m)")
+    control_interval: int = _f(1, lo=1, hi=100, doc="physics steps of 0.01 s per control step")
+    noise: float = _f(0.05, lo=0.0, hi=1.0, doc="colored uniform sensor-noise strength")
+    noise_coef: float = _f(0.9, lo=0.0, hi=1.0, doc="AR(1) coefficient of the sensor noise")
+
+
+@dataclass(frozen=True, kw_only=True)
+class SensorsCfg:
+    bearing_filter: float = _f(lo=0.0, hi=1.0, doc="low-pass gain g: y <- g*y + (1-g)*x")
+    ray_filter: float = _f(lo=0.0, hi=1.0)
+    component_filter: float = _f(0.0, lo=0.0, hi=1.0, doc="AMOS body-frame component low-pass")
+    distance_filter: float = _f(0.0, lo=0.0, hi=1.0, doc="low-pass gain of the d~ signal")
+
+
+@dataclass(frozen=True, kw_only=True)
+class InputCfg:
+    """One RL input dimension and its RBF bases."""
+
+    signal: str = _f(choices=("bearing", "distance", "distance_filtered", "subgoal"))
+    range: tuple[float, float] = _f(doc="grid range [min, max]; 'pi' may be written")
+    bases: int = _f(lo=1, hi=64)
+    landmark: Optional[str] = None
+
+
+@dataclass(frozen=True, kw_only=True)
+class RewardCfg:
+    radius: float = _f(lo=0.0, lo_open=True, doc="D_r in sensor distance units")
+    steps: int = _f(lo=0, hi=100000, doc="A: the phase switches after A+1 rewarded steps")
+    phase_timeout: int = _f(lo=1, hi=10_000_000, doc="control steps per phase")
+    failure_threshold: float = _f(lo=0.0, doc="ray low-pass above this ends the trial")
+    punish_threshold: Optional[float] = _f(None, lo=0.0, doc="-1 every step above (null: none)")
+    failure_exempt_radius: Optional[float] = _f(None, lo=0.0, doc="no ray failure within d<this")
+    trial_step_cap: Optional[int] = _f(None, lo=1)
+
+
+@dataclass(frozen=True, kw_only=True)
+class OptimizerCfg:
+    """An optax transformation applied to the accumulated per-trial increment."""
+
+    name: str = _f("sgd", choices=("sgd", "momentum", "adam", "rmsprop"))
+    momentum: float = _f(0.9, lo=0.0, hi=1.0)
+    b1: float = _f(0.9, lo=0.0, hi=1.0)
+    b2: float = _f(0.999, lo=0.0, hi=1.0)
+    eps: float = _f(1e-8, lo=0.0)
+
+
+@dataclass(frozen=True, kw_only=True)
+class LearningCfg:
+    gamma: float = _f(lo=0.0, hi=1.0)
+    critic_lr: float = _f(lo=0.0, doc="lambda")
+    actor_lr: float = _f(lo=0.0, doc="eta")
+    actor_clip: Optional[float] = _f(None, lo=0.0, doc="clip of the actor output (null: none)")
+    td_reward: str = _f("current", choices=("current", "previous"))
+    learn_from_step: int = _f(11, lo=0, hi=100000, doc="first stepnumber that stores a sample")
+    skip_first_trial: bool = False
+    first_epoch: int = _f(0, lo=0, hi=1)
+    epoch_cap: int = _f(lo=1, hi=1_000_000)
+    test_every: int = _f(10, lo=1, hi=100000)
+    activation_threshold: float = _f(0.01, lo=0.0, hi=1.0)
+    rbf_width: str = _f("half_spacing", choices=("half_spacing", "twice_spacing"))
+    centre_quirk: bool = _f(True, doc="overwrite unit 0's centre with the first sample (library quirk)")
+    update: str = _f("batch", choices=("batch", "online"))
+    critic_optimizer: OptimizerCfg = OptimizerCfg()
+    actor_optimizer: OptimizerCfg = OptimizerCfg()
+
+
+@dataclass(frozen=True, kw_only=True)
+class ExplorationCfg:
+    form: str = _f(choices=("eq7", "eq10"), doc="eq7: zeta*m*Phi; eq10: zeta*m^2*Phi")
+    zeta: float = _f(lo=0.0)
+    gain: float = _f(lo=0.0, hi=1.0, doc="low-pass gain k of Phi")
+    gain_min: Optional[float] = _f(None, lo=0.0, hi=1.0, doc="state-dependent k=clip(gain*m, gain_min, 1)")
+    s0: float = _f(lo=0.0, doc="Phi re-seed scale per trial and phase")
+    v1_scale: float = _f(1.0, doc="V1 = v1_scale * Vmax")
+    v0_scale: float = _f(0.0, doc="V0 = v0_scale * Vmin")
+    value_scale: float = _f(0.01, doc="V enters as value_scale * V")
+    update_extrema: str = _f("before", choices=("before", "after"))
+    clip: float = _f(lo=0.0)
+    noise: str = _f("lowpass", choices=("lowpass", "white"))
+
+
+@dataclass(frozen=True, kw_only=True)
+class ICOCfg:
+    enabled: bool = True
+    mu: float = _f(lo=0.0)
+    predictive_range: float = _f(lo=0.0)
+    reflex_range: float = _f(lo=0.0)
+    lock_range: float = _f(lo=0.0)
+    theta_min: float = _f(lo=0.0)
+    w0: float = _f(1.0)
+    clip: float = _f(lo=0.0)
+    lock_release: str = _f("out_of_range", choices=("out_of_range", "index_change"))
+    old_input: str = _f("same_landmark", choices=("same_landmark", "previous_input"))
+    learn_in_test: bool = False
+    blackout_steps: int = _f(0, lo=0, hi=100000)
+    rule: str = _f("abs", choices=("abs", "signed"))
+
+
+@dataclass(frozen=True, kw_only=True)
+class BindCfg:
+    final_clip: Optional[float] = _f(None, lo=0.0)
+    explore_only_clip: Optional[float] = _f(None, lo=0.0)
+    explore_add_clip: Optional[float] = _f(None, lo=0.0)
+    motor_hold_steps: int = _f(0, lo=0, hi=100000)
+    parity: str = _f("code", choices=("code", "paper"))
+
+
+@dataclass(frozen=True, kw_only=True)
+class PaperValue:
+    mean: float
+    sd: Optional[float] = None
+    source: str = ""
+
+
+@dataclass(frozen=True, kw_only=True)
+class Config:
+    name: str
+    arena: ArenaCfg
+    robot: RobotCfg
+    sensors: SensorsCfg
+    inputs: tuple[InputCfg, ...]
+    reward: RewardCfg
+    learning: LearningCfg
+    exploration: ExplorationCfg
+    ico: ICOCfg
+    bind: BindCfg
+    seeds: int = _f(60, lo=1, hi=1_000_000, doc="seeds per condition")
+    description: str = ""
+    # condition name -> {dotted key: value}; every condition is run in the same batched call
+    conditions: tuple[tuple[str, tuple[tuple[str, Any], ...]], ...] = (("default", ()),)
+    paper: tuple[tuple[str, PaperValue], ...] = ()
+    authors: tuple[tuple[str, PaperValue], ...] = ()
+
+
+# --------------------------------------------------------------------------------------------
+# Generic validation
+# --------------------------------------------------------------------------------------------
+
+
+def _type_name(tp) -> str:
+    return getattr(tp, "__name__", str(tp)).replace("typing.", "")
+
+
+def _parse_number(value, path):
+    if isinstance(value, str):
+        s = value.strip().lower().replace(" ", "")
+        try:
+            return float(eval(s, {"__builtins__": {}}, {"pi": math.pi}))  # noqa: S307 - no builtins, only pi
+        except Exception:
+            raise ConfigError(f"{path}: expected a number, got {value!r}") from None
+    return value
+
+
+def _convert(tp, value, path):
+    origin = typing.get_origin(tp)
+    args = typing.get_args(tp)
+    if origin in (typing.Union, types.UnionType):
+        non_none = [a for a in args if a is not type(None)]
+        if value is None:
+            return None
+        return _convert(non_none[0], value, path)
+    if dataclasses.is_dataclass(tp):
+        if not isinstance(value, dict):
+            raise ConfigError(f"{path}: expected a mapping, got {type(value).__name__}")
+        return _build(tp, value, path)
+    if origin is tuple:
+        if not isinstance(value, (list, tuple)):
+            raise ConfigError(f"{path}: expected a list, got {type(value).__name__}")
+        if len(args) == 2 and args[1] is Ellipsis:
+            return tuple(_convert(args[0], v, f"{path}[{i}]") for i, v in enumerate(value))
+        if len(value) != len(args):
+            raise ConfigError(f"{path}: expected a list of {len(args)} values, got {len(value)}")
+        return tuple(_convert(a, v, f"{path}[{i}]") for i, (a, v) in enumerate(zip(args, value)))
+    if tp is float:
+        value = _parse_number(value, path)
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ConfigError(f"{path}: expected a number, got {type(value).__name__} {value!r}")
+        if not math.isfinite(float(value)):
+            raise ConfigError(f"{path}: must be finite, got {value!r}")
+        return float(value)
+    if tp is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            if isinstance(value, float) and value.is_integer():
+                return int(value)
+            raise ConfigError(f"{path}: expected an integer, got {type(value).__name__} {value!r}")
+        return int(value)
+    if tp is bool:
+        if not isinstance(value, bool):
+            raise ConfigError(f"{path}: expected true or false, got {value!r}")
+        return value
+    if tp is str:
+        if not isinstance(value, str):
+            raise ConfigError(f"{path}: expected a string, got {type(value).__name__} {value!r}")
+        return value
+    if tp is Any:
+        return value
+    raise TypeError(f"unsupported schema type {tp} at {path}")
+
+
+def _check_meta(f: dataclasses.Field, value, path):
+    md = f.metadata
+    if value is None:
+        return
+    if md.get("choices") is not None and value not in md["choices"]:
+        raise ConfigError(f"{path}: must be one of {', '.join(map(str, md['choices']))}; got {value!r}")
+    lo, hi = md.get("lo"), md.get("hi")
+    vals = value if isinstance(value, tuple) else (value,)
+    for v in vals:
+        if not isinstance(v, (int, float)) or isinstance(v, bool):
+            continue
+        if lo is not None and (v < lo or (md.get("lo_open") and v <= lo)):
+            op = ">" if md.get("lo_open") else ">="
+            raise ConfigError(f"{path}: must be {op} {lo}; got {v!r}")
+        if hi is not None and v > hi:
+            raise ConfigError(f"{path}: must be <= {hi}; got {v!r}")
+
+
+def _build(cls, data: dict, path: str):
+    hints = typing.get_type_hints(cls)
+    names = {f.name for f in dataclasses.fields(cls)}
+    for key in data:
+        if key not in names:
+            where = f"{path}.{key}" if path else str(key)
+            raise ConfigError(f"{where}: unknown key (allowed: {', '.join(sorted(names))})")
+    kwargs = {}
+    for f in dataclasses.fields(cls):
+        sub = f"{path}.{f.name}" if path else f.name
+        if f.name not in data:
+            if f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING:
+                raise ConfigError(f"{sub}: missing required key")
+            continue
+        raw = data[f.name]
+        if cls is Config and f.name == "conditions":
+            value = _conditions(raw, sub)
+        elif cls is Config and f.name in ("paper", "authors"):
+            value = _paper(raw, sub)
+        else:
+            value = _convert(hints[f.name], raw, sub)
+        _check_meta(f, value, sub)
+        kwargs[f.name] = value
+    return cls(**kwargs)
+
+
+def _conditions(raw, path):
+    if not isinstance(raw, dict) or not raw:
+        raise ConfigError(f"{path}: expected a non-empty mapping of condition name -> overrides")
+    out = []
+    for name, ov in raw.items():
+        ov = ov or {}
+        if not isinstance(ov, dict):
+            raise ConfigError(f"{path}.{name}: expected a mapping of dotted keys to values")
+        out.append((str(name), tuple((str(k), v) for k, v in ov.items())))
+    return tuple(out)
+
+
+def _paper(raw, path):
+    if not isinstance(raw, dict):
+        raise ConfigError(f"{path}: expected a mapping of condition name -> {{mean, sd}}")
+    return tuple((str(k), _convert(PaperValue, v, f"{path}.{k}")) for k, v in raw.items())
+
+
+# --------------------------------------------------------------------------------------------
+# Cross-field checks
+# --------------------------------------------------------------------------------------------
+
+
+def _point_in_box(px, py, box: BoxCfg, margin=0.0) -> bool:
+    c, s = math.cos(math.radians(box.yaw_deg)), math.sin(math.radians(box.yaw_deg))
+    dx, dy = px - box.centre[0], py - box.centre[1]
+    lx, ly = c * dx + s * dy, -s * dx + c * dy
+    qx = min(max(lx, -box.size[0] / 2), box.size[0] / 2)
+    qy = min(max(ly, -box.size[1] / 2), box.size[1] / 2)
+    return math.hypot(lx - qx, ly - qy) < margin or (abs(lx) <= box.size[0] / 2 and abs(ly) <= box.size[1] / 2)
+
+
+def validate(cfg: Config) -> Config:
+    a = cfg.arena
+    if not a.x_range[0] < a.x_range[1]:
+        raise ConfigError("arena.x_range: min must be < max")
+    if not a.y_range[0] < a.y_range[1]:
+        raise ConfigError("arena.y_range: min must be < max")
+    names = [lm.name for lm in a.landmarks]
+    for i, n in enumerate(names):
+        if names.index(n) != i:
+            raise ConfigError(f"arena.landmarks[{i}].name: duplicate landmark name {n!r}")
+    if not a.sequence:
+        raise ConfigError("arena.sequence: needs at least one subgoal")
+    for i, n in enumerate(a.sequence):
+        if n not in names:
+            raise ConfigError(f"arena.sequence[{i}]: no landmark named {n!r} (have: {', '.join(names)})")
+        lm = a.landmarks[names.index(n)]
+        if lm.role not in ("subgoal", "goal"):
+            raise ConfigError(f"arena.sequence[{i}]: landmark {n!r} has role {lm.role!r}, not subgoal/goal")
+    if len(set(a.sequence)) != len(a.sequence):
+        raise ConfigError("arena.sequence: a landmark appears twice")
+    for i, b in enumerate(a.boxes):
+        if b.size[0] <= 0 or b.size[1] <= 0:
+            raise ConfigError(f"arena.boxes[{i}].size: both sides must be > 0")
+    x0, y0, _ = cfg.robot.start
+    r = cfg.robot.body_radius
+    if not (a.x_range[0] + r <= x0 <= a.x_range[1] - r and a.y_range[0] + r <= y0 <= a.y_range[1] - r):
+        raise ConfigError(f"robot.start: ({x0}, {y0}) is not inside the arena walls (body radius {r} m)")
+    for i, b in enumerate(a.boxes):
+        if _point_in_box(x0, y0, b, margin=r):
+            raise ConfigError(f"robot.start: ({x0}, {y0}) is inside or touching arena.boxes[{i}]")
+    n_sub = 0
+    for i, inp in enumerate(cfg.inputs):
+        p = f"inputs[{i}]"
+        if not inp.range[0] < inp.range[1]:
+            raise ConfigError(f"{p}.range: min must be < max")
+        if inp.signal == "subgoal":
+            n_sub += 1
+            if inp.landmark is not None:
+                raise ConfigError(f"{p}.landmark: the subgoal input takes no landmark")
+        else:
+            if inp.landmark is None:
+                raise ConfigError(f"{p}.landmark: signal {inp.signal!r} needs a landmark")
+            if inp.landmark not in names:
+                raise ConfigError(f"{p}.landmark: no landmark named {inp.landmark!r} (have: {', '.join(names)})")
+    if not cfg.inputs:
+        raise ConfigError("inputs: needs at least one input")
+    if n_sub > 1:
+        raise ConfigError("inputs: at most one subgoal (SD) input")
+    if cfg.robot.kind == "amos" and cfg.sensors.component_filter <= 0.0:
+        pass  # allowed: unfiltered components
+    if cfg.exploration.gain_min is not None and cfg.exploration.gain_min > 1.0:
+        raise ConfigError("exploration.gain_min: must be <= 1")
+    cond_names = [c for c, _ in cfg.conditions]
+    for cname, ov in cfg.conditions:
+        try:
+            apply_overrides(cfg, [f"{k}={_yaml_dump_scalar(v)}" for k, v in ov], check_conditions=False)
+        except ConfigError as e:
+            raise ConfigError(f"conditions.{cname}: {e}") from None
+    for key, _ in cfg.paper + cfg.authors:
+        if key not in cond_names:
+            raise ConfigError(f"paper.{key}: no condition named {key!r} (have: {', '.join(cond_names)})")
+    return cfg
+
+
+def _yaml_dump_scalar(v) -> str:
+    return yaml.safe_dump(v, default_flow_style=True).strip().removesuffix("...").strip()
+
+
+# --------------------------------------------------------------------------------------------
+# Loading, overrides, serialising
+# --------------------------------------------------------------------------------------------
+
+
+def config_from_dict(data: dict) -> Config:
+    if not isinstance(data, dict):
+        raise ConfigError("config: the file must hold a mapping at the top level")
+    return validate(_build(Config, data, ""))
+
+
+def config_to_dict(obj) -> Any:
+    """Plain-data form (dicts, lists, numbers) of a config; round-trips through config_from_dict."""
+    if isinstance(obj, Config):
+        out = {f.name: config_to_dict(getattr(obj, f.name)) for f in dataclasses.fields(obj)}
+        out["conditions"] = {n: {k: v for k, v in ov} for n, ov in obj.conditions}
+        out["paper"] = {n: config_to_dict(v) for n, v in obj.paper}
+        out["authors"] = {n: config_to_dict(v) for n, v in obj.authors}
+        return out
+    if dataclasses.is_dataclass(obj):
+        return {f.name: config_to_dict(getattr(obj, f.name)) for f in dataclasses.fields(obj)}
+    if isinstance(obj, tuple):
+        return [config_to_dict(v) for v in obj]
+    return obj
+
+
+def resolve_config_path(name_or_path: str | os.PathLike) -> Path:
+    p = Path(name_or_path)
+    if p.suffix in (".yaml", ".yml") or p.exists():
+        if not p.is_file():
+            raise ConfigError(f"config: no such file {str(p)!r}")
+        return p
+    for d in (CONFIG_DIR, _PACKAGED_CONFIGS):
+        cand = d / f"{name_or_path}.yaml"
+        if cand.is_file():
+            return cand
+    known = sorted(q.stem for q in CONFIG_DIR.glob("*.yaml")) if CONFIG_DIR.is_dir() else []
+    raise ConfigError(f"config: unknown experiment {str(name_or_path)!r} (known: {', '.join(known)}; or give a .yaml path)")
+
+
+def load_yaml(path: Path) -> dict:
+    try:
+        text = path.read_text()
+    except OSError as e:
+        raise ConfigError(f"config: cannot read {str(path)!r}: {e.strerror}") from None
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as e:
+        raise ConfigError(f"config: {path.name} is not valid YAML: {e}") from None
+    return data
+
+
+def load_config(name_or_path: str | os.PathLike, overrides: list[str] | tuple[str, ...] = ()) -> Config:
+    path = resolve_config_path(name_or_path)
+    cfg = config_from_dict(load_yaml(path))
+    return apply_overrides(cfg, overrides) if overrides else cfg
+
+
+def _set_path(data, keys, value, full):
+    node = data
+    for i, k in enumerate(keys[:-1]):
+        if isinstance(node, list):
+            try:
+                node = node[int(k)]
+            except (ValueError, IndexError):
+                raise ConfigError(f"{full}: bad index {k!r}") from None
+            continue
+        if not isinstance(node, dict) or k not in node:
+            raise ConfigError(f"{full}: unknown key {'.'.join(keys[: i + 1])!r}")
+        node = node[k]
+    last = keys[-1]
+    if isinstance(node, list):
+        try:
+            node[int(last)] = value
+        except (ValueError, IndexError):
+            raise ConfigError(f"{full}: bad index {last!r}") from None
+    elif isinstance(node, dict):
+        if last not in node:
+            raise ConfigError(f"{full}: unknown key {'.'.join(keys)!r}")
+        node[last] = value
+    else:
+        raise ConfigError(f"{full}: {'.'.join(keys[:-1])!r} is not a mapping")
+
+
+def apply_overrides(cfg: Config, overrides, check_conditions=True) -> Config:
+    """Return a new config with ``dotted.key=value`` overrides applied (values parsed as YAML)."""
+    data = config_to_dict(cfg)
+    for ov in overrides:
+        if "=" not in ov:
+            raise ConfigError(f"--set {ov!r}: expected key=value")
+        key, raw = ov.split("=", 1)
+        key = key.strip()
+        try:
+            value = yaml.safe_load(raw) if raw.strip() != "" else None
+        except yaml.YAMLError:
+            value = raw
+        _set_path(data, key.split("."), value, key)
+    new = _build(Config, data, "")
+    return validate(new) if check_conditions else new

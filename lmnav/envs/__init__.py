@@ -1,0 +1,1 @@
+"""Environments: arena geometry, sensors, and physics backends behind one Body interface."""

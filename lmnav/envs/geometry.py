@@ -1,0 +1,110 @@
+"""Arena geometry in 2-D: walls and rotated boxes as oriented rectangles, ray casting, collisions.
+
+All obstacles (the four walls included) are oriented boxes with centre (x, y), half extents
+(hx, hy) and yaw (CCW). Landmark spheres float above the rays and never block (spec §2.1, §3.1).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import jax.numpy as jnp
+import numpy as np
+
+from lmnav.config import ArenaCfg
+
+
+@dataclass(frozen=True)
+class Obstacles:
+    """Static oriented boxes (hashable tuples; converted to arrays at trace time)."""
+
+    centre: tuple[tuple[float, float], ...]
+    half: tuple[tuple[float, float], ...]
+    yaw: tuple[float, ...]
+    height: tuple[float, ...]
+
+    @property
+    def count(self) -> int:
+        return len(self.yaw)
+
+    def arrays(self, dtype=jnp.float32):
+        c = jnp.asarray(np.array(self.centre, np.float64), dtype)
+        h = jnp.asarray(np.array(self.half, np.float64), dtype)
+        yaw = np.array(self.yaw, np.float64)
+        return c, h, jnp.asarray(np.cos(yaw), dtype), jnp.asarray(np.sin(yaw), dtype)
+
+
+def obstacles_from_arena(arena: ArenaCfg) -> Obstacles:
+    (x0, x1), (y0, y1) = arena.x_range, arena.y_range
+    t, hw = arena.wall_thickness, arena.wall_height
+    xm, ym = (x0 + x1) / 2, (y0 + y1) / 2
+    hx, hy = (x1 - x0) / 2 + t, (y1 - y0) / 2 + t
+    centre = [(x0 - t / 2, ym), (x1 + t / 2, ym), (xm, y0 - t / 2), (xm, y1 + t / 2)]
+    half = [(t / 2, hy), (t / 2, hy), (hx, t / 2), (hx, t / 2)]
+    yaw = [0.0, 0.0, 0.0, 0.0]
+    height = [hw] * 4
+    for b in arena.boxes:
+        centre.append(tuple(b.centre))
+        half.append((b.size[0] / 2, b.size[1] / 2))
+        yaw.append(math.radians(b.yaw_deg))
+        height.append(b.height)
+    return Obstacles(tuple(map(tuple, centre)), tuple(map(tuple, half)), tuple(yaw), tuple(height))
+
+
+def _to_local(c, cs, sn, px, py):
+    dx, dy = px - c[..., 0], py - c[..., 1]
+    return cs * dx + sn * dy, -sn * dx + cs * dy
+
+
+def cast_rays(obs: Obstacles, origins, dirs, ranges):
+    """Hit length of each ray (clipped to its range); origins, dirs: (R, 2), ranges: (R,).
+
+    A ray starting inside a box hits at length 0.
+    """
+    c, h, cs, sn = obs.arrays(origins.dtype)
+    ox, oy = _to_local(c[None], cs[None], sn[None], origins[:, None, 0], origins[:, None, 1])
+    dx = cs[None] * dirs[:, None, 0] + sn[None] * dirs[:, None, 1]
+    dy = -sn[None] * dirs[:, None, 0] + cs[None] * dirs[:, None, 1]
+    big = jnp.asarray(1e9, origins.dtype)
+
+    def slab(o, d, hh):
+        safe = jnp.where(jnp.abs(d) > 1e-12, d, 1e-12)
+        t1, t2 = (-hh - o) / safe, (hh - o) / safe
+        lo, hi = jnp.minimum(t1, t2), jnp.maximum(t1, t2)
+        inside = jnp.abs(o) <= hh
+        par = jnp.abs(d) <= 1e-12
+        lo = jnp.where(par, jnp.where(inside, -big, big), lo)
+        hi = jnp.where(par, jnp.where(inside, big, -big), hi)
+        return lo, hi
+
+    lx, hx_ = slab(ox, dx, h[None, :, 0])
+    ly, hy_ = slab(oy, dy, h[None, :, 1])
+    tmin, tmax = jnp.maximum(lx, ly), jnp.minimum(hx_, hy_)
+    hit = tmax >= jnp.maximum(tmin, 0.0)
+    t = jnp.where(hit, jnp.maximum(tmin, 0.0), big)
+    return jnp.minimum(jnp.min(t, axis=1), ranges)
+
+
+def collides(obs: Obstacles, px, py, radius):
+    """True if a disc of ``radius`` at (px, py) overlaps any obstacle."""
+    c, h, cs, sn = obs.arrays(jnp.asarray(px).dtype)
+    lx, ly = _to_local(c, cs, sn, px, py)
+    qx, qy = jnp.clip(lx, -h[:, 0], h[:, 0]), jnp.clip(ly, -h[:, 1], h[:, 1])
+    return jnp.any(jnp.square(lx - qx) + jnp.square(ly - qy) < radius * radius)
+
+
+def ray_world(pose, offsets, angles):
+    """World-frame origins and unit directions of body-frame rays.
+
+    pose: (x, y, psi); offsets: (R, 2) body frame (forward, left) in m; angles: (R,) CCW from
+    forward (rad).
+    """
+    x, y, psi = pose
+    cp, sp = jnp.cos(psi), jnp.sin(psi)
+    off = jnp.asarray(offsets, jnp.asarray(x).dtype)
+    ang = jnp.asarray(angles, jnp.asarray(x).dtype)
+    ox = x + cp * off[:, 0] - sp * off[:, 1]
+    oy = y + sp * off[:, 0] + cp * off[:, 1]
+    th = psi + ang
+    return jnp.stack([ox, oy], -1), jnp.stack([jnp.cos(th), jnp.sin(th)], -1)

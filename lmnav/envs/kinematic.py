@@ -1,0 +1,57 @@
+"""Kinematic unicycle stand-ins for NIMM and AMOS (spec §8).
+
+Per control step of dt seconds: v = speed (1 - speed_drop |u|) go, omega = -turn_rate u go
+(u > 0 turns clockwise = right), x += v cos(psi) dt, y += v sin(psi) dt, psi += omega dt.
+Translation into a wall or box is blocked (the robot stops, rotation still allowed), so a robot
+never passes through an obstacle.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import jax.numpy as jnp
+from flax import struct
+
+from lmnav.envs import geometry
+from lmnav.envs.robots import RayLayout
+
+
+@struct.dataclass
+class KinState:
+    x: jnp.ndarray
+    y: jnp.ndarray
+    psi: jnp.ndarray
+
+
+@dataclass(frozen=True)
+class KinematicBody:
+    obstacles: geometry.Obstacles
+    rays: RayLayout
+    start: tuple[float, float, float]  # x, y (m), heading (deg)
+    dt: float
+    body_radius: float
+
+    def init(self, key=None) -> KinState:
+        x, y, h = self.start
+        f = jnp.float32
+        return KinState(jnp.asarray(x, f), jnp.asarray(y, f), jnp.asarray(math.radians(h), f))
+
+    def reset(self, state: KinState) -> KinState:
+        return self.init()
+
+    def step(self, state: KinState, u, go, params) -> KinState:
+        v = params.speed * (1.0 - params.speed_drop * jnp.abs(u)) * go
+        om = -params.turn_rate * u * go
+        nx = state.x + v * jnp.cos(state.psi) * self.dt
+        ny = state.y + v * jnp.sin(state.psi) * self.dt
+        blocked = geometry.collides(self.obstacles, nx, ny, self.body_radius)
+        return KinState(jnp.where(blocked, state.x, nx), jnp.where(blocked, state.y, ny), state.psi + om * self.dt)
+
+    def pose(self, state: KinState):
+        return state.x, state.y, state.psi
+
+    def ray_lengths(self, state: KinState):
+        o, d = geometry.ray_world(self.pose(state), self.rays.offsets, self.rays.angles)
+        return geometry.cast_rays(self.obstacles, o, d, jnp.asarray(self.rays.ranges, o.dtype))

@@ -1,0 +1,77 @@
+"""ICO (input-correlation) exploration unit (spec §1.7).
+
+Among the subgoal/goal landmarks with distance d < P (predictive range), the nearest one is
+chosen; its low-passed bearing theta gives p = r0 = |theta|. Output (before the clip)
+ico = s * sign(theta) * (w1 |theta| + w0 |theta| [d < R]), s = +1 for bearings positive to the
+right (NIMM) and -1 for bearings positive to the left (AMOS), so ICO always steers towards the
+landmark. A lock disables ICO near a landmark: it is set when the nearest d < L and released
+when no landmark is within P (NIMM) or when the nearest-landmark index changes (AMOS).
+
+Learning (code rule "abs"): w1 += mu * | |theta_t| - |theta_old| | * |theta_t| while d < R,
+|theta| > theta_min, index >= current subgoal, that phase still explores, not locked, and (unless
+``learn_in_test``) not a test trial. The paper's rule ("signed") uses mu * p * d r0/dt.
+"""
+
+import jax
+import jax.numpy as jnp
+from flax import struct
+
+
+@struct.dataclass
+class ICOState:
+    w1: jnp.ndarray  # shared plastic weight, never reset
+    locked: jnp.ndarray  # bool
+    index: jnp.ndarray  # int32, nearest landmark of the last evaluation
+    old_input: jnp.ndarray  # |theta| of the last ICO input (for old_input="previous_input")
+    out: jnp.ndarray  # last output (held during the AMOS blackout)
+
+
+def init(dtype=jnp.float32) -> ICOState:
+    z = jnp.zeros((), dtype)
+    return ICOState(w1=z, locked=jnp.zeros((), bool), index=jnp.zeros((), jnp.int32), old_input=z, out=z)
+
+
+def step(s: ICOState, d, theta, theta_prev, sd, explore_on, test, evaluate, p, *,
+         sign: float, lock_release: str, old_input: str, learn_in_test: bool, rule: str):
+    """One ICO evaluation.
+
+    d, theta, theta_prev: (n_targets,) distances (sensor units), ICO bearings now and one step
+    earlier. sd: current subgoal index; explore_on: (n_targets,) bool; test: test trial;
+    evaluate: False holds the previous output and state (AMOS blackout). p: Params with
+    ico_enabled, mu, ico_P, ico_R, ico_L, theta_min, w0, ico_clip.
+    Returns (ico, learned: bool, new state).
+    """
+    enabled = p.ico_enabled > 0.5
+    in_p = d < p.ico_P
+    any_in = jnp.logical_and(jnp.any(in_p), enabled)
+    dm = jnp.where(in_p, d, jnp.inf)
+    idx = jnp.argmin(dm).astype(jnp.int32)
+    dn = dm[idx]
+    th = theta[idx]
+    ath = jnp.abs(th)
+    near = jnp.logical_and(any_in, dn < p.ico_L)
+    if lock_release == "out_of_range":
+        locked = jnp.logical_and(jnp.logical_or(s.locked, near), any_in)
+    else:  # index_change
+        changed = jnp.logical_and(any_in, idx != s.index)
+        locked = jnp.logical_or(jnp.logical_and(s.locked, ~changed), near)
+    active = jnp.logical_and(any_in, ~locked)
+    reflex = (dn < p.ico_R).astype(th.dtype)
+    out = sign * jnp.sign(th) * (s.w1 * ath + p.w0 * ath * reflex)
+    out = jnp.where(active, jnp.clip(out, -p.ico_clip, p.ico_clip), 0.0)
+
+    old = jnp.abs(theta_prev[idx]) if old_input == "same_landmark" else s.old_input
+    learn = (active & (dn < p.ico_R) & (ath > p.theta_min) & (idx >= sd) & explore_on[idx])
+    if not learn_in_test:
+        learn = learn & ~test
+    if rule == "abs":
+        dw = p.mu * jnp.abs(ath - old) * ath
+    else:
+        dw = p.mu * ath * (ath - old)
+    w1 = s.w1 + jnp.where(learn, dw, 0.0)
+    new = ICOState(w1=w1, locked=locked, index=jnp.where(any_in, idx, s.index),
+                   old_input=jnp.where(any_in, ath, s.old_input), out=out)
+    new = jax.tree_util.tree_map(lambda x, y: jnp.where(evaluate, x, y), new, s)
+    learn = jnp.logical_and(learn, evaluate)
+    return new.out, learn, new
+
