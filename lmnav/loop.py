@@ -52,6 +52,8 @@ class AgentState:
     cand: jnp.ndarray  # (D,) input of the first stored sample
     cand_set: jnp.ndarray  # bool
     x_prev: jnp.ndarray  # (D,)
+    phi_prev: jnp.ndarray  # features of x_prev: (N,) dense, or (W,) values at idx_prev
+    idx_prev: jnp.ndarray  # (W,) int32 unit indices of phi_prev (window mode), (0,) dense
     v_prev: jnp.ndarray
     e_prev: jnp.ndarray
     r_prev: jnp.ndarray
@@ -146,6 +148,8 @@ def init_state(static: Static, body, key, params: Params, record_weights: bool =
         cand=jnp.zeros((dims,), F32),
         cand_set=jnp.zeros((), bool),
         x_prev=jnp.zeros((dims,), F32),
+        phi_prev=jnp.zeros((rbf.window_size(static.grid) if _windowed(static) else n,), F32),
+        idx_prev=jnp.zeros((rbf.window_size(static.grid) if _windowed(static) else 0,), I32),
         v_prev=jnp.zeros((), F32),
         e_prev=jnp.zeros((), F32),
         r_prev=jnp.zeros((), F32),
@@ -173,170 +177,209 @@ def init_state(static: Static, body, key, params: Params, record_weights: bool =
     return LoopState(key=key, body=body.init(k_body), sensors=sens, agent=agent, task=task, hist=hist)
 
 
+def _windowed(static: Static) -> bool:
+    return rbf.window_supported(static.grid)
+
+
 def is_done(static: Static, s: LoopState):
     t = s.task
     return t.converged | t.diverged | (t.epoch >= static.epoch_cap)
 
 
-def make_step(static: Static, body=None):
-    """step(state, params) -> (state, metrics): one control step of Algorithm 2 (pure, jittable)."""
-    body = body or make_body(static)
-    tx_c, tx_a = _optimizers(static)
-    grid = static.grid
-    nph = static.n_phases
-    seq = jnp.asarray(np.array(static.seq), I32)
-    lm_xy, lm_dz = landmark_arrays(static)
-    ranges = jnp.asarray(static.rays.ranges, F32)
-    reset_mask = jnp.asarray(static.bearing_reset)
-    n_noise = 2 * static.n_landmarks + len(static.rays.ranges)
+class _Kernel:
+    """The two halves of a control step, shared by the single-lane and the batched loops.
 
-    def step(s: LoopState, p: Params):
-        key, k_noise, k_g, k_seed = jax.random.split(s.key, 4)
-        ag, tk = s.agent, s.task
-        # 4. trial start: bookkeeping of the trial that just ended, batch update, resets ---------
-        rp = tk.reset_pending
-        was_test = (tk.epoch % static.test_every) == 0
+    trial_start(s, p): bookkeeping of the trial that just ended (test-trial flags, convergence,
+      epoch), the batch weight update, the history record, per-trial resets; applied where
+      ``reset_pending`` (a no-op elsewhere). Trials end rarely, so the batched loop runs it only
+      when some lane needs it.
+    control(s, p) -> (s, metrics): sensing to motion, every step.
+    """
+
+    def __init__(self, static: Static, body):
+        self.static, self.body = static, body
+        self.tx_c, self.tx_a = _optimizers(static)
+        self.seq = jnp.asarray(np.array(static.seq), I32)
+        self.lm_xy, self.lm_dz = landmark_arrays(static)
+        self.ranges = jnp.asarray(static.rays.ranges, F32)
+        self.reset_mask = jnp.asarray(static.bearing_reset)
+        self.n_noise = 2 * static.n_landmarks + len(static.rays.ranges)
+        self.windowed = _windowed(static)
+
+    def features(self, x, centre0):
+        """(idx, phi): the window of non-zero features (exact, fast) or (None, dense phi)."""
+        c0 = centre0 if self.static.centre_quirk else None
+        if self.windowed:
+            return rbf.window_features(self.static.grid, x, c0)
+        return None, rbf.features(self.static.grid, x, c0)
+
+    def readout(self, w, idx, phi):
+        """(V, a) = w @ phi for w of shape (2, N)."""
+        if idx is None:
+            return w @ phi
+        return jnp.sum(w[:, idx] * phi[None, :], axis=-1)
+
+    def accumulate(self, pend, idx, inc):
+        """pend (2, N) += inc (2, W or N) at the feature indices."""
+        if idx is None:
+            return pend + inc
+        return pend.at[:, idx].add(inc)
+
+    def trial_start(self, s: LoopState, p: Params) -> LoopState:
+        st, ag, tk = self.static, s.agent, s.task
+        nph = st.n_phases
+        rp = tk.reset_pending & ~is_done(st, s)
+        was_test = (tk.epoch % st.test_every) == 0
         new_epoch = tk.epoch + 1
         on_after = jnp.where(tk.final, False, jnp.arange(nph) >= tk.sd)
         tested = rp & was_test
         explore_on = jnp.where(tested, on_after, tk.explore_on)
         conv_now = tested & ~jnp.any(on_after)
-        converged = tk.converged | conv_now
-        trials = jnp.where(conv_now & ~tk.converged, new_epoch, tk.trials)
-        epoch = jnp.where(rp, new_epoch, tk.epoch)
-        apply = rp & jnp.asarray(not static.online)
-        if static.skip_first_trial:
-            apply = apply & (tk.epoch != static.first_epoch)
-        wc, oc = actor.apply_increment(tx_c, ag.w[0], ag.opt_c, ag.pend[0])
-        wa, oa = actor.apply_increment(tx_a, ag.w[1], ag.opt_a, ag.pend[1])
+        apply = rp & jnp.asarray(not st.online)
+        if st.skip_first_trial:
+            apply = apply & (tk.epoch != st.first_epoch)
+        wc, oc = actor.apply_increment(self.tx_c, ag.w[0], ag.opt_c, ag.pend[0])
+        wa, oa = actor.apply_increment(self.tx_a, ag.w[1], ag.opt_a, ag.pend[1])
         w = jnp.where(apply, jnp.stack([wc, wa]), ag.w)
-        opt_c = _tree_where(apply, oc, ag.opt_c)
-        opt_a = _tree_where(apply, oa, ag.opt_a)
-        diverged = tk.diverged | ~jnp.all(jnp.isfinite(w))
-        pend = jnp.where(rp, 0.0, ag.pend)
         centre0 = ag.centre0
-        if static.centre_quirk:
-            first_update = rp & (tk.epoch == static.first_epoch) & ag.cand_set
-            centre0 = jnp.where(first_update, ag.cand, centre0)
+        if st.centre_quirk:
+            centre0 = jnp.where(rp & (tk.epoch == st.first_epoch) & ag.cand_set, ag.cand, centre0)
         # history of the ended trial
-        hi = jnp.clip(tk.epoch - static.first_epoch, 0, static.epoch_cap - 1)
+        hi = jnp.clip(tk.epoch - st.first_epoch, 0, st.epoch_cap - 1)
         h = s.hist
 
         def put(arr, val):
             return arr.at[hi].set(jnp.where(rp, val, arr[hi]))
 
-        gated_frac = tk.trial_gated.astype(F32) / jnp.maximum(tk.trial_samples, 1).astype(F32)
+        gated = tk.trial_gated.astype(F32) / jnp.maximum(tk.trial_samples, 1).astype(F32)
         hist = History(
             steps=put(h.steps, tk.stepnumber), reached=put(h.reached, tk.sd), test=put(h.test, was_test),
-            w1=put(h.w1, ag.ico.w1), wa_absmax=put(h.wa_absmax, jnp.max(jnp.abs(w[1]))),
-            gated=put(h.gated, gated_frac),
-            wa=h.wa if h.wa.shape[1] == 0 else h.wa.at[hi].set(jnp.where(rp, w[1], h.wa[hi])),
-        )
-        # resets
-        g_seed = exploration.gaussian12(k_seed)
-        sd = jnp.where(rp, 0, tk.sd)
-        counter = jnp.where(rp, 0, tk.counter)
-        phase_steps = jnp.where(rp, 0, tk.phase_steps)
-        stepnumber = jnp.where(rp, 0, tk.stepnumber)
-        final = jnp.where(rp, False, tk.final)
-        phi_expl = jnp.where(rp, p.s0 * g_seed, ag.phi_expl)
-        sens = _tree_where(rp, sensors_mod.reset_trial(s.sensors, reset_mask), s.sensors)
-        x_prev = jnp.where(rp, 0.0, ag.x_prev)
-        v_prev = jnp.where(rp, 0.0, ag.v_prev)
-        r_prev = jnp.where(rp, 0.0, ag.r_prev)
-        e_prev = jnp.where(rp, 0.0, ag.e_prev)
-        trial_gated = jnp.where(rp, 0, tk.trial_gated)
-        trial_samples = jnp.where(rp, 0, tk.trial_samples)
-        # 1. sense -------------------------------------------------------------------------
-        pose = body.pose(s.body)
-        raw = sensors_mod.landmark_channels(pose, lm_xy, lm_dz, static.kind)
-        ray_vals = jnp.maximum(0.0, (ranges - body.ray_lengths(s.body)) / ranges)
-        u_noise = jax.random.uniform(k_noise, (n_noise,), F32, -1.0, 1.0)
-        sens, obs = sensors_mod.update(sens, raw, ray_vals, u_noise, static.rays.groups, p, static.kind)
-        # 2. input --------------------------------------------------------------------------
-        x = build_input(static, obs, sd)
-        phase_steps = phase_steps + 1
-        # 3. failure ------------------------------------------------------------------------
+            w1=put(h.w1, ag.ico.w1), wa_absmax=put(h.wa_absmax, jnp.max(jnp.abs(w[1]))), gated=put(h.gated, gated),
+            wa=h.wa if h.wa.shape[-1] == 0 else put(h.wa, w[1]))
+        key, k_seed = jax.random.split(s.key)
+        z = jnp.zeros((), I32)
+        agent = ag.replace(
+            w=w, opt_c=_tree_where(apply, oc, ag.opt_c), opt_a=_tree_where(apply, oa, ag.opt_a),
+            pend=jnp.zeros_like(ag.pend), centre0=centre0, x_prev=jnp.zeros_like(ag.x_prev),
+            phi_prev=jnp.zeros_like(ag.phi_prev), v_prev=jnp.zeros((), F32), e_prev=jnp.zeros((), F32),
+            r_prev=jnp.zeros((), F32), phi_expl=p.s0 * exploration.gaussian12(k_seed))
+        task = tk.replace(
+            sd=z, counter=z, phase_steps=z, stepnumber=z, final=jnp.zeros((), bool),
+            reset_pending=jnp.zeros((), bool), epoch=new_epoch, explore_on=explore_on,
+            converged=tk.converged | conv_now, trials=jnp.where(conv_now & ~tk.converged, new_epoch, tk.trials),
+            diverged=tk.diverged | ~jnp.all(jnp.isfinite(w)), trial_gated=z, trial_samples=z)
+        new = LoopState(key=key, body=s.body, sensors=sensors_mod.reset_trial(s.sensors, self.reset_mask),
+                        agent=agent, task=task, hist=h)
+        new = _tree_where(rp, new, s)
+        return new.replace(hist=hist)
+
+    def control(self, s: LoopState, p: Params):
+        st, body, ag, tk = self.static, self.body, s.agent, s.task
+        nph, seq = st.n_phases, self.seq
+        act = ~is_done(st, s)
+        key, k = jax.random.split(s.key)
+        rnd = jax.random.uniform(k, (self.n_noise + 24,), F32)
+        g = jnp.sum(rnd[self.n_noise:self.n_noise + 12]) - 6.0
+        g_seed = jnp.sum(rnd[self.n_noise + 12:]) - 6.0
+        # 1. sense ---------------------------------------------------------------------------
+        raw = sensors_mod.landmark_channels(body.pose(s.body), self.lm_xy, self.lm_dz, st.kind)
+        ray_vals = jnp.maximum(0.0, (self.ranges - body.ray_lengths(s.body)) / self.ranges)
+        sens, obs = sensors_mod.update(s.sensors, raw, ray_vals, 2.0 * rnd[:self.n_noise] - 1.0,
+                                       st.rays.groups, p, st.kind)
+        # 2. input ----------------------------------------------------------------------------
+        sd = tk.sd
+        x = build_input(st, obs, sd)
+        phase_steps = tk.phase_steps + 1
+        stepnumber = tk.stepnumber
+        # 3. failure --------------------------------------------------------------------------
         d_seq = obs.d[seq]
         exempt = jnp.any(d_seq < p.failure_exempt_radius)
         ray_fail = jnp.any(obs.rays > p.failure_threshold) & ~exempt
-        trial_steps = stepnumber + 1
-        failure = final | (phase_steps > static.phase_timeout) | ray_fail | (trial_steps > static.trial_step_cap)
+        failure = (tk.final | (phase_steps > st.phase_timeout) | ray_fail
+                   | (stepnumber + 1 > st.trial_step_cap))
         # 5. reward ---------------------------------------------------------------------------
+        final = tk.final
         cur = jnp.minimum(sd, nph - 1)
         punish = jnp.any(obs.rays > p.punish_threshold)
-        advance = ~punish & (counter > static.reward_steps) & ~final
+        advance = ~punish & (tk.counter > st.reward_steps) & ~final
         inside = ~punish & ~advance & ~final & (d_seq[cur] < p.reward_radius)
         r = jnp.where(punish, -1.0, jnp.where(inside, 1.0, 0.0)).astype(F32)
-        counter = jnp.where(advance, 0, counter + inside.astype(I32))
+        counter = jnp.where(advance, 0, tk.counter + inside.astype(I32))
         sd = sd + advance.astype(I32)
         final = final | (advance & (sd >= nph))
         phase_steps = jnp.where(advance, 0, phase_steps)
-        phi_expl = jnp.where(advance, p.s0 * g_seed, phi_expl)
+        phi_expl = jnp.where(advance, p.s0 * g_seed, ag.phi_expl)
         ph = jnp.minimum(sd, nph - 1)
         # 6. ICO ------------------------------------------------------------------------------
-        test = (epoch % static.test_every) == 0
-        if static.ico_blackout > 0:
-            evaluate = (stepnumber > static.ico_blackout) & ~failure
-        else:
-            evaluate = jnp.asarray(True)
+        test = (tk.epoch % st.test_every) == 0
+        evaluate = act
+        if st.ico_blackout > 0:
+            evaluate = evaluate & (stepnumber > st.ico_blackout) & ~failure
         ico_out, ico_learned, ico_state = ico_mod.step(
-            ag.ico, d_seq, obs.theta[seq], ag.theta_prev[seq], sd, explore_on, test, evaluate, p,
-            sign=static.bearing_sign, lock_release=static.ico_lock_release, old_input=static.ico_old_input,
-            learn_in_test=static.ico_learn_in_test, rule=static.ico_rule)
-        # 7. network, exploration, bind -----------------------------------------------------------
-        phi = rbf.features(grid, x, centre0 if static.centre_quirk else None)
-        v_t = jnp.dot(w[0], phi)
-        a_t = jnp.clip(jnp.dot(w[1], phi), -p.actor_clip, p.actor_clip)
-        g = exploration.gaussian12(k_g)
+            ag.ico, d_seq, obs.theta[seq], ag.theta_prev[seq], sd, tk.explore_on, test, evaluate, p,
+            sign=st.bearing_sign, lock_release=st.ico_lock_release, old_input=st.ico_old_input,
+            learn_in_test=st.ico_learn_in_test, rule=st.ico_rule)
+        # 7. network, exploration, bind ---------------------------------------------------------
+        idx, phi = self.features(x, ag.centre0)
+        out = self.readout(ag.w, idx, phi)
+        v_t = out[0]
+        a_t = jnp.clip(out[1], -p.actor_clip, p.actor_clip)
         eps, phi_expl, vmx, vmn, m = exploration.step(
-            phi_expl, g, p.value_scale * v_prev, ag.vmax[ph], ag.vmin[ph], p,
-            form=static.expl_form, update_before=static.expl_update_before, white=static.expl_white)
-        vmax, vmin = ag.vmax.at[ph].set(vmx), ag.vmin.at[ph].set(vmn)
-        u = policy.bind(a_t, eps, ico_out, ico_out != 0.0, test, ~explore_on[ph], epoch, p, parity=static.parity)
-        # 8. learning sample ----------------------------------------------------------------------
-        learn = ~failure & (stepnumber >= static.learn_from_step)
-        r_td = r_prev if static.td_previous_reward else r
-        delta = critic.td_error(r_td, v_t, v_prev, p.gamma)
-        delta_p = actor.cacla_value(r_td, v_t, v_prev)
-        phi_prev = rbf.features(grid, x_prev, centre0 if static.centre_quirk else None)
-        inc_c = critic.increment(delta, phi_prev, learn)
-        inc_a, gated = actor.increment(delta_p, e_prev, phi_prev, learn)
-        if static.online:
-            wc2, oc2 = actor.apply_increment(tx_c, w[0], opt_c, inc_c)
-            wa2, oa2 = actor.apply_increment(tx_a, w[1], opt_a, inc_a)
+            phi_expl, g, p.value_scale * ag.v_prev, ag.vmax[ph], ag.vmin[ph], p,
+            form=st.expl_form, update_before=st.expl_update_before, white=st.expl_white)
+        u = policy.bind(a_t, eps, ico_out, ico_out != 0.0, test, ~tk.explore_on[ph], tk.epoch, p, parity=st.parity)
+        # 8. learning sample --------------------------------------------------------------------
+        learn = ~failure & (stepnumber >= st.learn_from_step) & act
+        r_td = ag.r_prev if st.td_previous_reward else r
+        delta = critic.td_error(r_td, v_t, ag.v_prev, p.gamma)
+        delta_p = actor.cacla_value(r_td, v_t, ag.v_prev)
+        inc_c = critic.increment(delta, ag.phi_prev, learn)
+        inc_a, gated = actor.increment(delta_p, ag.e_prev, ag.phi_prev, learn)
+        w, opt_c, opt_a, pend, diverged = ag.w, ag.opt_c, ag.opt_a, ag.pend, tk.diverged
+        idx_prev = ag.idx_prev if self.windowed else None
+        if st.online:
+            inc = self.accumulate(jnp.zeros_like(pend), idx_prev, jnp.stack([inc_c, inc_a]))
+            wc2, oc2 = actor.apply_increment(self.tx_c, w[0], opt_c, inc[0])
+            wa2, oa2 = actor.apply_increment(self.tx_a, w[1], opt_a, inc[1])
             w = jnp.where(learn, jnp.stack([wc2, wa2]), w)
-            opt_c = _tree_where(learn, oc2, opt_c)
-            opt_a = _tree_where(learn, oa2, opt_a)
+            opt_c, opt_a = _tree_where(learn, oc2, opt_c), _tree_where(learn, oa2, opt_a)
             diverged = diverged | ~jnp.all(jnp.isfinite(w))
         else:
-            pend = pend + jnp.stack([inc_c, inc_a])
-        cand = jnp.where(learn & ~ag.cand_set, x_prev, ag.cand)
-        cand_set = ag.cand_set | learn
-        trial_gated = trial_gated + gated.astype(I32)
-        trial_samples = trial_samples + learn.astype(I32)
-        # 9. motor command -------------------------------------------------------------------------
-        motor_on = ~failure & (stepnumber >= static.motor_hold_steps)
+            pend = self.accumulate(pend, idx_prev, jnp.stack([inc_c, inc_a]))
+        # 9. motor command -----------------------------------------------------------------------
+        motor_on = ~failure & (stepnumber >= st.motor_hold_steps)
         motor_u = jnp.where(motor_on, u, tk.motor_u)
-        motor_go = jnp.where(motor_on, 1.0, tk.motor_go)
-        motor_go = jnp.where(final, 0.0, motor_go).astype(F32)
-        # 10. store for the next step -------------------------------------------------------------
-        agent = AgentState(
-            w=w, opt_c=opt_c, opt_a=opt_a, pend=pend, centre0=centre0, cand=cand, cand_set=cand_set,
-            x_prev=x, v_prev=v_t, e_prev=u - a_t, r_prev=r, phi_expl=phi_expl, vmax=vmax, vmin=vmin,
-            ico=ico_state, theta_prev=obs.theta)
-        # 11. move, or teleport on failure --------------------------------------------------------
-        moved = body.step(s.body, motor_u, motor_go, p)
-        new_body = _tree_where(failure, body.reset(s.body), moved)
-        task = TaskState(
-            sd=sd, counter=counter, phase_steps=phase_steps, stepnumber=stepnumber + 1, epoch=epoch,
-            explore_on=explore_on, final=final, reset_pending=failure, motor_u=motor_u, motor_go=motor_go,
-            converged=converged, trials=trials, diverged=diverged, total_steps=tk.total_steps + 1,
-            trial_gated=trial_gated, trial_samples=trial_samples)
-        new = LoopState(key=key, body=new_body, sensors=sens, agent=agent, task=task, hist=hist)
+        motor_go = jnp.where(final, 0.0, jnp.where(motor_on, 1.0, tk.motor_go)).astype(F32)
+        # 10. store for the next step -----------------------------------------------------------
+        agent = ag.replace(
+            w=w, opt_c=opt_c, opt_a=opt_a, pend=pend,
+            cand=jnp.where(learn & ~ag.cand_set, ag.x_prev, ag.cand), cand_set=ag.cand_set | learn,
+            x_prev=x, phi_prev=phi, idx_prev=ag.idx_prev if idx is None else idx, v_prev=v_t, e_prev=u - a_t, r_prev=r, phi_expl=phi_expl,
+            vmax=ag.vmax.at[ph].set(vmx), vmin=ag.vmin.at[ph].set(vmn), ico=ico_state, theta_prev=obs.theta)
+        # 11. move, or teleport on failure ------------------------------------------------------
+        new_body = _tree_where(failure, body.reset(s.body), body.step(s.body, motor_u, motor_go, p))
+        task = tk.replace(
+            sd=sd, counter=counter, phase_steps=phase_steps, stepnumber=stepnumber + 1, final=final,
+            reset_pending=failure, motor_u=motor_u, motor_go=motor_go, diverged=diverged,
+            total_steps=tk.total_steps + act.astype(I32),
+            trial_gated=tk.trial_gated + gated.astype(I32), trial_samples=tk.trial_samples + learn.astype(I32))
+        new = LoopState(key=key, body=new_body, sensors=sens, agent=agent, task=task, hist=s.hist)
         metrics = dict(u=u, a=a_t, v=v_t, eps=eps, ico=ico_out, r=r, delta=delta, m=m, x=x,
                        pose=jnp.stack(body.pose(s.body)), failure=failure, learn=learn, ico_learned=ico_learned)
         return new, metrics
+
+
+def make_step(static: Static, body=None):
+    """step(state, params) -> (state, metrics): one control step of Algorithm 2 (pure, jittable).
+
+    A finished lane (converged, capped or diverged) may keep being stepped inside a batch; every
+    result it carries (weights, w1, epoch, history, counters) stays frozen.
+    """
+    k = _Kernel(static, body or make_body(static))
+
+    def step(s: LoopState, p: Params):
+        s = jax.lax.cond(s.task.reset_pending, k.trial_start, lambda a, b: a, s, p)
+        return k.control(s, p)
 
     return step
 
@@ -359,6 +402,46 @@ def make_chunk(static: Static, body=None):
         return s
 
     return chunk
+
+
+def make_batch(static: Static, body=None, record_weights: bool = False):
+    """Batched runner over a leading lane axis (seeds x parameter sets), without per-lane loops.
+
+    Returns (init, chunk, run):
+      init(keys (B,), params (B,...)) -> batched LoopState
+      chunk(state, params, max_steps) -> state advanced until every lane is done or max_steps
+      run(keys, params) -> final batched LoopState
+    The loop predicate is a scalar (any lane still running), so no per-iteration select of the
+    whole carry is needed; finished lanes keep their frozen results (see make_step).
+    Results equal jax.vmap(make_run(...)) lane by lane.
+    """
+    body = body or make_body(static)
+    k = _Kernel(static, body)
+    vstart, vcontrol = jax.vmap(k.trial_start), jax.vmap(k.control)
+
+    def vstep(s, p):
+        s = jax.lax.cond(jnp.any(s.task.reset_pending), vstart, lambda a, b: a, s, p)
+        return vcontrol(s, p)
+
+    vinit = jax.vmap(lambda k, p: init_state(static, body, k, p, record_weights))
+
+    def running(s):
+        return jnp.any(~is_done(static, s))
+
+    def chunk(s, p, max_steps):
+        def cond(c):
+            return running(c[0]) & (c[1] < max_steps)
+
+        def body_fn(c):
+            return vstep(c[0], p)[0], c[1] + 1
+
+        return jax.lax.while_loop(cond, body_fn, (s, jnp.asarray(0, I32)))[0]
+
+    def run(keys, p):
+        s = vinit(keys, p)
+        return jax.lax.while_loop(running, lambda st: vstep(st, p)[0], s)
+
+    return vinit, chunk, run
 
 
 def make_run(static: Static, body=None, record_weights: bool = False):

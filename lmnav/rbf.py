@@ -19,6 +19,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 
@@ -90,3 +91,69 @@ def features(grid: Grid, x, centre0=None):
 def readout(w, phi):
     """Network outputs w @ phi; w has shape (..., grid.size)."""
     return w @ phi
+
+
+def window_size(grid: Grid) -> int:
+    """Number of entries returned by :func:`window_features` (3 per dimension, +1 for unit 0)."""
+    return int(np.prod([min(3, n) for n in grid.shape])) + 1
+
+
+def window_features(grid: Grid, x, centre0=None):
+    """The non-zero part of phi(x) as (indices, values), exact for the thresholded network.
+
+    With sigma = half the centre spacing, a normalised per-dimension factor more than 1.5
+    spacings from x is below exp(-4.5) / (1 + ...) < 0.01, and phi_i <= every factor of unit i,
+    so every unit with phi_i >= 0.01 lies in the 3 consecutive centres around x in each
+    dimension. This returns those 3^D products (normalised by the full sum, thresholded) and,
+    as one extra entry, unit 0 evaluated at its (possibly moved) centre ``centre0``; unit 0's
+    slot inside the window is zeroed so that it is counted once. Requires the half-spacing
+    width and a threshold >= 0.01 (use :func:`features` otherwise).
+    Returns idx (window_size,) int32 and phi (window_size,) with sum_j phi_j w[idx_j] = w . phi(x).
+    """
+    shape = grid.shape
+    dims = len(shape)
+    strides = [int(np.prod(shape[d + 1:])) for d in range(dims)]
+    gs, sums, idxs, vals = [], [], [], []
+    for d in range(dims):
+        c = jnp.asarray(grid.centres[d], x.dtype)
+        g = jnp.exp(-0.5 * jnp.square((x[d] - c) / grid.sigmas[d]))
+        gs.append(g)
+        sums.append(jnp.sum(g))
+        n = shape[d]
+        w = min(3, n)
+        k0 = jnp.clip(jnp.argmax(g).astype(jnp.int32) - 1, 0, n - w)
+        idxs.append(k0 + jnp.arange(w, dtype=jnp.int32))
+        vals.append(jax.lax.dynamic_slice(g, (k0,), (w,)))
+    a, ix = vals[0], idxs[0] * strides[0]
+    for d in range(1, dims):
+        a = (a[:, None] * vals[d][None, :]).reshape(-1)
+        ix = (ix[:, None] + idxs[d][None, :] * strides[d]).reshape(-1)
+    total = sums[0]
+    for s in sums[1:]:
+        total = total * s
+    a0 = gs[0][0]
+    for g in gs[1:]:
+        a0 = a0 * g[0]
+    if centre0 is not None:
+        sig = jnp.asarray(grid.sigmas, x.dtype)
+        a0_new = jnp.exp(-0.5 * jnp.sum(jnp.square((x - centre0) / sig)))
+        total = total - a0 + a0_new
+    else:
+        a0_new = a0
+    a = jnp.where(ix == 0, 0.0, a)
+    a = jnp.concatenate([a, a0_new[None]])
+    ix = jnp.concatenate([ix, jnp.zeros((1,), jnp.int32)])
+    phi = jnp.where(total > 0, a / jnp.where(total > 0, total, 1.0), a)
+    if grid.threshold > 0:
+        phi = jnp.where(phi < grid.threshold, 0.0, phi)
+    return ix, phi
+
+
+def window_supported(grid: Grid) -> bool:
+    """True when :func:`window_features` is exact for this grid (half-spacing widths, threshold >= 0.01)."""
+    if grid.threshold < 0.01:
+        return False
+    for c, s in zip(grid.centres, grid.sigmas):
+        if len(c) > 1 and abs((c[1] - c[0]) - 2 * s) > 1e-9 * max(1.0, abs(s)):
+            return False
+    return True

@@ -1,0 +1,188 @@
+"""A multi-run study: every (condition, seed) pair of a config in one batched, jitted call.
+
+``prepare(cfg, seeds)`` builds the lane batch: the static settings shared by all conditions,
+stacked traced Params (one row per lane) and one PRNG key per lane. Seed i uses the same key in
+every condition (common random numbers: a paired comparison of the conditions).
+
+``run_study(cfg, ...)`` advances the batch in jitted chunks of ``chunk_steps`` control steps
+(one compile, many calls) until every lane has converged, hit the epoch cap or diverged, and
+returns a :class:`StudyResult` with per-lane trials to convergence (None when censored).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Callable, Optional
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from lmnav import loop
+from lmnav.config import Config, ConfigError, apply_overrides
+from lmnav.params import Params, Static, params_from_config, static_from_config
+
+
+@dataclass
+class Batch:
+    static: Static
+    params: Params  # leaves of shape (B,)
+    keys: jnp.ndarray  # (B, 2) uint32
+    conditions: list[str]  # per lane
+    seeds: list[int]  # per lane
+    condition_names: list[str]
+
+
+@dataclass
+class StudyResult:
+    experiment: str
+    physics: str
+    conditions: list[str]
+    seeds: list[int]
+    condition_names: list[str]
+    trials: list[Optional[int]]  # per lane: "Epochs Number" or None (censored / diverged)
+    converged: np.ndarray
+    diverged: np.ndarray
+    epochs: np.ndarray
+    total_steps: np.ndarray
+    w1: np.ndarray
+    weights: np.ndarray  # (B, 2, N) final critic/actor weights
+    history: dict  # per-trial summaries, arrays (B, cap)
+    wall_s: float
+    compile_s: float
+    device: str
+    extra: dict = field(default_factory=dict)
+
+    def lanes_of(self, condition: str) -> list[int]:
+        return [i for i, c in enumerate(self.conditions) if c == condition]
+
+
+def condition_configs(cfg: Config) -> list[tuple[str, Config]]:
+    out = []
+    for name, ov in cfg.conditions:
+        c = apply_overrides(cfg, [f"{k}={_yaml(v)}" for k, v in ov]) if ov else cfg
+        out.append((name, c))
+    return out
+
+
+def _yaml(v) -> str:
+    import yaml
+
+    return yaml.safe_dump(v, default_flow_style=True).strip().removesuffix("...").strip()
+
+
+def stack_params(ps: list[Params]) -> Params:
+    return jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *ps)
+
+
+def seed_keys(seed: int, n: int) -> jnp.ndarray:
+    base = jax.random.PRNGKey(seed)
+    return jax.vmap(lambda i: jax.random.fold_in(base, i))(jnp.arange(n))
+
+
+def prepare(cfg: Config, seeds: Optional[int] = None, seed: int = 0, conditions: Optional[list[str]] = None) -> Batch:
+    n = seeds or cfg.seeds
+    cc = condition_configs(cfg)
+    if conditions:
+        unknown = [c for c in conditions if c not in dict(cc)]
+        if unknown:
+            raise ConfigError(f"--condition: unknown {unknown} (have: {[c for c, _ in cc]})")
+        cc = [(c, k) for c, k in cc if c in conditions]
+    static = static_from_config(cc[0][1])
+    for name, c in cc[1:]:
+        if static_from_config(c) != static:
+            raise ConfigError(f"conditions.{name}: changes a static setting; conditions may only change traced values")
+    ps, conds, sds = [], [], []
+    keys = seed_keys(seed, n)
+    for name, c in cc:
+        p = params_from_config(c)
+        ps.extend([p] * n)
+        conds.extend([name] * n)
+        sds.extend(range(n))
+    all_keys = jnp.concatenate([keys] * len(cc))
+    return Batch(static, stack_params(ps), all_keys, conds, sds, [c for c, _ in cc])
+
+
+def device_name() -> str:
+    d = jax.devices()[0]
+    kind = getattr(d, "device_kind", d.platform)
+    return f"{d.platform}:{kind}" + (f" x{jax.device_count()}" if jax.device_count() > 1 else "")
+
+
+class Runner:
+    """Jitted init/chunk functions for one static setting (compiled once, reused)."""
+
+    def __init__(self, static: Static, body=None, record_weights: bool = False):
+        self.static = static
+        vinit, chunk, _ = loop.make_batch(static, body, record_weights)
+        self.init = jax.jit(vinit)
+        self.chunk = jax.jit(chunk)
+
+    def done(self, s) -> np.ndarray:
+        return np.asarray(loop.is_done(self.static, s))
+
+
+def progress_summary(s: loop.LoopState, static: Static) -> dict:
+    ep = np.asarray(s.task.epoch) - static.first_epoch
+    done = np.asarray(loop.is_done(static, s))
+    return dict(trials_min=int(ep.min()), trials_median=float(np.median(ep)), trials_max=int(ep.max()),
+                converged=int(np.asarray(s.task.converged).sum()), done=int(done.sum()), total=int(done.size),
+                steps=int(np.asarray(s.task.total_steps).max()))
+
+
+def run_study(cfg: Config, seeds: Optional[int] = None, seed: int = 0, physics: str = "kinematic",
+              chunk_steps: int = 200_000, progress: Optional[Callable[[dict], None]] = None,
+              state=None, on_chunk: Optional[Callable] = None, conditions=None, body=None,
+              record_weights: bool = False) -> StudyResult:
+    """Run every (condition, seed) lane of ``cfg`` to completion.
+
+    progress(summary) is called after every chunk; on_chunk(state) may save a checkpoint and
+    return True to stop early (the result then covers the lanes as they are).
+    """
+    batch = prepare(cfg, seeds, seed, conditions)
+    if body is None and physics != "kinematic":
+        from lmnav.envs.physics import make_body
+
+        body = make_body(batch.static, physics)
+    runner = Runner(batch.static, body, record_weights)
+    t0 = time.perf_counter()
+    if state is None:
+        state = runner.init(batch.keys, batch.params)
+    k = jnp.asarray(chunk_steps, jnp.int32)
+    compiled = runner.chunk.lower(state, batch.params, k).compile()
+    compile_s = time.perf_counter() - t0
+    t1 = time.perf_counter()
+    stopped = False
+    while not runner.done(state).all():
+        state = compiled(state, batch.params, k)
+        jax.block_until_ready(state.task.epoch)
+        if progress is not None:
+            summ = progress_summary(state, batch.static)
+            summ["elapsed_s"] = time.perf_counter() - t1
+            progress(summ)
+        if on_chunk is not None and on_chunk(state):
+            stopped = True
+            break
+    wall = time.perf_counter() - t1
+    res = collect(cfg, batch, state, physics, wall, compile_s)
+    res.extra["stopped_early"] = stopped
+    res.extra["state"] = state
+    return res
+
+
+def collect(cfg: Config, batch: Batch, s: loop.LoopState, physics: str, wall: float, compile_s: float) -> StudyResult:
+    conv = np.asarray(s.task.converged)
+    div = np.asarray(s.task.diverged)
+    tr = np.asarray(s.task.trials)
+    trials = [int(t) if c and not d else None for t, c, d in zip(tr, conv, div)]
+    h = s.hist
+    history = {k: np.asarray(getattr(h, k)) for k in ("steps", "reached", "test", "w1", "wa_absmax", "gated")}
+    if h.wa.shape[-1]:
+        history["wa"] = np.asarray(h.wa)
+    return StudyResult(
+        experiment=cfg.name, physics=physics, conditions=batch.conditions, seeds=batch.seeds,
+        condition_names=batch.condition_names, trials=trials, converged=conv & ~div, diverged=div,
+        epochs=np.asarray(s.task.epoch) - batch.static.first_epoch, total_steps=np.asarray(s.task.total_steps),
+        w1=np.asarray(s.agent.ico.w1), weights=np.asarray(s.agent.w), history=history,
+        wall_s=wall, compile_s=compile_s, device=device_name())
