@@ -131,14 +131,36 @@ def progress_summary(s: loop.LoopState, static: Static) -> dict:
                 steps=int(np.asarray(s.task.total_steps).max()))
 
 
+def _bucket(n: int, full: int) -> int:
+    """Batch width for n running lanes: the next power of two (at most the full width)."""
+    w = 1
+    while w < n:
+        w *= 2
+    return min(w, full)
+
+
+def _take(tree, idx):
+    return jax.tree_util.tree_map(lambda a: a[idx], tree)
+
+
+def _put(full, part, idx):
+    return jax.tree_util.tree_map(lambda f, p: f.at[idx].set(p), full, part)
+
+
 def run_study(cfg: Config, seeds: Optional[int] = None, seed: int = 0, physics: str = "kinematic",
-              chunk_steps: int = 200_000, progress: Optional[Callable[[dict], None]] = None,
+              chunk_steps: int = 100_000, progress: Optional[Callable[[dict], None]] = None,
               state=None, on_chunk: Optional[Callable] = None, conditions=None, body=None,
-              record_weights: bool = False) -> StudyResult:
+              record_weights: bool = False, compact: bool = True) -> StudyResult:
     """Run every (condition, seed) lane of ``cfg`` to completion.
 
-    progress(summary) is called after every chunk; on_chunk(state) may save a checkpoint and
-    return True to stop early (the result then covers the lanes as they are).
+    The batch advances in jitted chunks of ``chunk_steps`` control steps. With ``compact`` the
+    lanes that have finished leave the batch between chunks: the running lanes continue in a
+    batch of the next power-of-two width (a study is bounded by its slowest seeds, and a
+    narrower batch steps faster). The widths follow from the lanes' state at chunk boundaries
+    only, so a resumed run replays the same schedule.
+
+    progress(summary) is called after every chunk; on_chunk(full_state) may save a checkpoint
+    and return True to stop early (the result then covers the lanes as they are).
     """
     batch = prepare(cfg, seeds, seed, conditions)
     if body is None and physics != "kinematic":
@@ -146,28 +168,50 @@ def run_study(cfg: Config, seeds: Optional[int] = None, seed: int = 0, physics: 
 
         body = make_body(batch.static, physics)
     runner = Runner(batch.static, body, record_weights)
+    B = int(batch.keys.shape[0])
     t0 = time.perf_counter()
-    if state is None:
-        state = runner.init(batch.keys, batch.params)
+    full = runner.init(batch.keys, batch.params) if state is None else state
     k = jnp.asarray(chunk_steps, jnp.int32)
-    compiled = runner.chunk.lower(state, batch.params, k).compile()
+    compiled = {}
+
+    def compile_for(width, s, p):
+        if width not in compiled:
+            compiled[width] = runner.chunk.lower(s, p, k).compile()
+        return compiled[width]
+
+    def chunk_fn(width, s, p):
+        return compile_for(width, s, p)(s, p, k)
+
+    done = runner.done(full)
+    width = _bucket(int((~done).sum()), B) if compact else B
+    idx = np.sort(np.concatenate([np.flatnonzero(~done), np.flatnonzero(done)])[:width]) if compact else np.arange(B)
+    if not done.all():
+        compile_for(width, _take(full, idx), _take(batch.params, idx))  # compile before timing
     compile_s = time.perf_counter() - t0
     t1 = time.perf_counter()
     stopped = False
-    while not runner.done(state).all():
-        state = compiled(state, batch.params, k)
-        jax.block_until_ready(state.task.epoch)
+    while not done.all():
+        part = chunk_fn(width, _take(full, idx), _take(batch.params, idx))
+        full = _put(full, part, idx)
+        jax.block_until_ready(full.task.epoch)
+        done = runner.done(full)
         if progress is not None:
-            summ = progress_summary(state, batch.static)
+            summ = progress_summary(full, batch.static)
             summ["elapsed_s"] = time.perf_counter() - t1
+            summ["width"] = width
             progress(summ)
-        if on_chunk is not None and on_chunk(state):
+        if on_chunk is not None and on_chunk(full):
             stopped = True
             break
+        if compact and not done.all():
+            width = _bucket(int((~done).sum()), B)
+            idx = np.sort(np.concatenate([np.flatnonzero(~done), np.flatnonzero(done)])[:width])
     wall = time.perf_counter() - t1
-    res = collect(cfg, batch, state, physics, wall, compile_s)
+    res = collect(cfg, batch, full, physics, wall, compile_s)
     res.extra["stopped_early"] = stopped
-    res.extra["state"] = state
+    res.extra["seed"] = seed
+    res.extra["state"] = full
+    res.extra["widths_compiled"] = sorted(compiled)
     return res
 
 

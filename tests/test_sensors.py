@@ -1,0 +1,135 @@
+"""Sensor geometry in the original units and ray casting (spec §1.3, §2.1, §2.2, §3.1, §4.1)."""
+
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from lmnav import loop
+from lmnav.config import load_config, apply_overrides
+from lmnav.envs import geometry, sensors
+from lmnav.params import static_from_config, params_from_config, landmark_arrays
+
+
+def _start_obs(name):
+    cfg = load_config(name)
+    st = static_from_config(cfg)
+    body = loop.make_body(st)
+    b = body.init()
+    xy, dz = landmark_arrays(st)
+    raw = sensors.landmark_channels(body.pose(b), xy, dz, st.kind)
+    return cfg, st, raw
+
+
+def test_exp1_initial_bearings_positive_right():
+    _, _, raw = _start_obs("exp1")
+    theta = np.arctan2(raw[:, 1], raw[:, 0])
+    np.testing.assert_allclose(theta, [-0.611, 0.257, -0.245], atol=1e-3)
+
+
+def test_exp1_quadratic_distance_units():
+    _, st, raw = _start_obs("exp1")
+    d = 0.001 * np.hypot(raw[:, 0], raw[:, 1])
+    # S1 at (-2,-11) from (5,-21): h = sqrt(49+100); dz = 3.5 - 0.3 = 3.2
+    h = math.hypot(7, 10)
+    assert d[0] == pytest.approx(0.001 * h * math.sqrt(h * h + 3.2 ** 2), rel=1e-5)
+
+
+def test_exp2_distance_to_t1_at_start():
+    _, st, raw = _start_obs("exp2")
+    d = 0.001 * np.hypot(raw[:, 0], raw[:, 1])
+    assert d[4] == pytest.approx(0.08525, abs=2e-5)  # spec: 0.08526 logged, 0.08525 predicted
+
+
+def test_amos_bearing_positive_left_and_linear_distance():
+    cfg, st, raw = _start_obs("exp3")
+    theta = np.arctan2(raw[:, 1], raw[:, 0])
+    assert theta[6] == pytest.approx(1.83, abs=0.01)  # white sphere SW: to the LEFT of a robot facing north
+    dist = 0.1 * np.hypot(raw[:, 0], raw[:, 1])
+    assert dist[4] == pytest.approx(0.1 * 5.009, abs=1e-3)
+    assert dist[5] == pytest.approx(0.1 * 2.5, abs=1e-3)
+
+
+def test_amos_filter_chain():
+    """Component low-pass 0.9 (never reset), distance x0.1 + low-pass 0.9, bearing low-pass 0.98."""
+    cfg = load_config("exp3")
+    st, p = static_from_config(cfg), params_from_config(cfg)
+    s = sensors.init(8, 2, 2)
+    raw = jnp.tile(jnp.array([[3.0, 4.0]]), (8, 1))
+    zeros = jnp.zeros(8 * 2 + 2)
+    p0 = p.replace(noise=jnp.float32(0.0))
+    s1, o1 = sensors.update(s, raw, jnp.zeros(2), zeros, st.rays.groups, p0, "amos")
+    np.testing.assert_allclose(s1.comp[0], [0.3, 0.4], rtol=1e-6)
+    assert float(o1.d[0]) == pytest.approx(0.1 * 0.5, rel=1e-5)
+    assert float(o1.d_f[0]) == pytest.approx(0.1 * 0.1 * 0.5, rel=1e-5)
+    assert float(o1.theta[0]) == pytest.approx(0.02 * math.atan2(4, 3), rel=1e-5)
+    r = sensors.reset_trial(s1, jnp.ones(8, bool))
+    np.testing.assert_allclose(r.comp, s1.comp)  # components carry over
+    assert float(r.dist_f[0]) == 0.0 and float(r.bearing[0]) == 0.0
+
+
+def test_noise_is_ar1_with_spec_scale():
+    cfg = load_config("exp1")
+    p = params_from_config(cfg)
+    s = sensors.init(3, 6, 2)
+    keys = jax.random.split(jax.random.PRNGKey(0), 3000)
+
+    def f(s, k):
+        u = jax.random.uniform(k, (12,), minval=-1.0, maxval=1.0)
+        s, o = sensors.update(s, jnp.ones((3, 2)), jnp.zeros(6), u, ((1, 2, 3), (0, 4, 5)), p, "nimm")
+        return s, s.noise
+
+    _, n = jax.lax.scan(f, s, keys)
+    sd = float(jnp.std(n[200:]))
+    assert sd == pytest.approx(0.021, abs=0.003)  # stationary sd of 0.9 n + sqrt(0.1) 0.05 U(-1,1)
+
+
+def _box_obstacle(centre, size, yaw_deg):
+    arena = apply_overrides(load_config("exp1"), []).arena
+    obs = geometry.obstacles_from_arena(arena)
+    return geometry.Obstacles(obs.centre + (tuple(centre),), obs.half + ((size[0] / 2, size[1] / 2),),
+                              obs.yaw + (math.radians(yaw_deg),), obs.height + (1.0,))
+
+
+def test_ray_against_wall_and_rotated_box():
+    arena = load_config("exp1").arena
+    obs = geometry.obstacles_from_arena(arena)
+    o = jnp.array([[5.0, -21.0], [5.0, -21.0]])
+    d = jnp.array([[0.0, -1.0], [1.0, 0.0]])  # south wall (y=-24) at 3 m; east wall (x=25) at 20 m
+    L = geometry.cast_rays(obs, o, d, jnp.array([10.0, 30.0]))
+    np.testing.assert_allclose(L, [3.0, 20.0], atol=1e-4)
+    # a diagonal ray to the south wall: 3 / cos(45 deg)
+    L = geometry.cast_rays(obs, o[:1], jnp.array([[math.sqrt(0.5), -math.sqrt(0.5)]]), jnp.array([10.0]))
+    assert float(L[0]) == pytest.approx(3 * math.sqrt(2), abs=1e-4)
+    # a 2 x 2 box rotated by 45 deg centred 5 m east: its near vertex is at sqrt(2) from the centre
+    ob = _box_obstacle((10.0, -21.0), (2.0, 2.0), 45.0)
+    L = geometry.cast_rays(ob, o[1:], d[1:], jnp.array([30.0]))
+    assert float(L[0]) == pytest.approx(5.0 - math.sqrt(2), abs=1e-4)
+    # out of range -> clipped to the range
+    L = geometry.cast_rays(obs, o[1:], d[1:], jnp.array([3.0]))
+    assert float(L[0]) == pytest.approx(3.0)
+
+
+def test_collision_blocks_translation_but_not_rotation():
+    cfg = load_config("exp1")
+    st, p = static_from_config(cfg), params_from_config(cfg)
+    body = loop.make_body(st)
+    s = body.init().replace(y=jnp.float32(15.0), psi=jnp.float32(math.pi / 2))  # 1 m below the north wall
+    for _ in range(200):
+        s = body.step(s, jnp.float32(0.1), jnp.float32(1.0), p)
+    assert float(s.y) < 16.0 - 0.5 + 1e-3  # never inside the wall (body radius 0.5)
+    assert float(s.psi) < math.pi / 2  # it still turned (u > 0: clockwise)
+
+
+def test_nimm_ray_values_and_side_sums_at_a_wall():
+    cfg = load_config("exp1")
+    st = static_from_config(cfg)
+    body = loop.make_body(st)
+    s = body.init().replace(y=jnp.float32(15.0))  # facing north, nose 0.5 m from the wall face
+    L = np.asarray(body.ray_lengths(s))
+    # front rays start at +0.5 m forward: wall at 1.0 - 0.5 = 0.5 m ahead, aimed 18 deg outward
+    assert L[0] == pytest.approx(0.5 / math.cos(math.radians(18)), abs=1e-3)
+    # side rays from y=15 at 45 deg: 1 / cos(45)
+    assert L[2] == pytest.approx(1.0 / math.cos(math.radians(45)), abs=1e-3)
