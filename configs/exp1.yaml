@@ -57,6 +57,12 @@ reward:
   trial_step_cap: 10000
 
 learning:
+  # NAMED DEVIATION (docs/fidelity.md): the spec describes a frozen-weight batch update at trial
+  # end (update: batch). With it the actor's per-trial step eta * sum(phi^2) reaches 3-8 (> 2, the
+  # stability limit) and weights run away (|w_A| up to 1e7; 115 / 259 trials). Applying each
+  # sample as it arrives (update: online) reproduces the authors' result files: 59.3 +- 20.3 /
+  # 183 +- 129 (files: 53.3 +- 22.0 / 180.6 +- 126.3) with |w_A| ~ 0.4 as logged.
+  update: online
   gamma: 0.9999
   critic_lr: 0.05
   actor_lr: 0.02

@@ -159,7 +159,12 @@ class LearningCfg:
     activation_threshold: float = _f(0.01, lo=0.0, hi=1.0)
     rbf_width: str = _f("half_spacing", choices=("half_spacing", "twice_spacing"))
     centre_quirk: bool = _f(True, doc="overwrite unit 0's centre with the first sample (library quirk)")
-    update: str = _f("batch", choices=("batch", "online"))
+    update: str = _f("batch", choices=("batch", "online"),
+                     doc="batch: weights frozen within a trial, samples applied at trial end; online: Algorithm 2")
+    replay: str = _f("frozen_sum", choices=("frozen_sum", "sequential"),
+                     doc="batch mode: frozen_sum adds the increments computed with the frozen weights; "
+                         "sequential replays the stored (input, target) samples in order against the "
+                         "weights being updated (error re-evaluated per sample)")
     critic_optimizer: OptimizerCfg = OptimizerCfg()
     actor_optimizer: OptimizerCfg = OptimizerCfg()
 
@@ -425,6 +430,12 @@ def validate(cfg: Config) -> Config:
         pass  # allowed: unfiltered components
     if cfg.exploration.gain_min is not None and cfg.exploration.gain_min > 1.0:
         raise ConfigError("exploration.gain_min: must be <= 1")
+    lrn = cfg.learning
+    if lrn.update == "batch" and lrn.replay == "sequential":
+        for k in ("critic_optimizer", "actor_optimizer"):
+            if getattr(lrn, k).name != "sgd":
+                raise ConfigError(f"learning.{k}.name: replay 'sequential' applies plain per-sample SGD; "
+                                  f"use replay: frozen_sum for other optax transformations")
     cond_names = [c for c, _ in cfg.conditions]
     for cname, ov in cfg.conditions:
         try:

@@ -47,7 +47,8 @@ class AgentState:
     w: jnp.ndarray  # (2, N): row 0 critic V, row 1 actor a
     opt_c: object  # optax state of the critic transformation
     opt_a: object  # optax state of the actor transformation
-    pend: jnp.ndarray  # (2, N) increments accumulated in the current trial (batch mode)
+    pend: jnp.ndarray  # (2, N) batch mode: increments of the current trial (frozen_sum) or the
+    #                    shadow weights receiving the in-order replay (sequential); unused online
     centre0: jnp.ndarray  # (D,) centre of unit 0 (overwritten once: library quirk)
     cand: jnp.ndarray  # (D,) input of the first stored sample
     cand_set: jnp.ndarray  # bool
@@ -56,6 +57,7 @@ class AgentState:
     idx_prev: jnp.ndarray  # (W,) int32 unit indices of phi_prev (window mode), (0,) dense
     v_prev: jnp.ndarray
     e_prev: jnp.ndarray
+    u_prev: jnp.ndarray  # u_{t-1}: the action taken (the actor's target in sequential replay)
     r_prev: jnp.ndarray
     phi_expl: jnp.ndarray  # exploration low-pass state Phi
     vmax: jnp.ndarray  # (n_phases,)
@@ -152,6 +154,7 @@ def init_state(static: Static, body, key, params: Params, record_weights: bool =
         idx_prev=jnp.zeros((rbf.window_size(static.grid) if _windowed(static) else 0,), I32),
         v_prev=jnp.zeros((), F32),
         e_prev=jnp.zeros((), F32),
+        u_prev=jnp.zeros((), F32),
         r_prev=jnp.zeros((), F32),
         phi_expl=params.s0 * exploration.gaussian12(k_phi),
         vmax=vmax,
@@ -238,9 +241,13 @@ class _Kernel:
         apply = rp & jnp.asarray(not st.online)
         if st.skip_first_trial:
             apply = apply & (tk.epoch != st.first_epoch)
-        wc, oc = actor.apply_increment(self.tx_c, ag.w[0], ag.opt_c, ag.pend[0])
-        wa, oa = actor.apply_increment(self.tx_a, ag.w[1], ag.opt_a, ag.pend[1])
-        w = jnp.where(apply, jnp.stack([wc, wa]), ag.w)
+        if st.sequential_replay:  # the shadow weights already hold the in-order replay
+            w = jnp.where(apply, ag.pend, ag.w)
+            oc, oa = ag.opt_c, ag.opt_a
+        else:
+            wc, oc = actor.apply_increment(self.tx_c, ag.w[0], ag.opt_c, ag.pend[0])
+            wa, oa = actor.apply_increment(self.tx_a, ag.w[1], ag.opt_a, ag.pend[1])
+            w = jnp.where(apply, jnp.stack([wc, wa]), ag.w)
         centre0 = ag.centre0
         if st.centre_quirk:
             centre0 = jnp.where(rp & (tk.epoch == st.first_epoch) & ag.cand_set, ag.cand, centre0)
@@ -260,7 +267,8 @@ class _Kernel:
         z = jnp.zeros((), I32)
         agent = ag.replace(
             w=w, opt_c=_tree_where(apply, oc, ag.opt_c), opt_a=_tree_where(apply, oa, ag.opt_a),
-            pend=jnp.zeros_like(ag.pend), centre0=centre0, x_prev=jnp.zeros_like(ag.x_prev),
+            pend=w if st.sequential_replay else jnp.zeros_like(ag.pend), centre0=centre0,
+            x_prev=jnp.zeros_like(ag.x_prev), u_prev=jnp.zeros((), F32),
             phi_prev=jnp.zeros_like(ag.phi_prev), v_prev=jnp.zeros((), F32), e_prev=jnp.zeros((), F32),
             r_prev=jnp.zeros((), F32), phi_expl=p.s0 * exploration.gaussian12(k_seed))
         task = tk.replace(
@@ -344,6 +352,14 @@ class _Kernel:
             w = jnp.where(learn, jnp.stack([wc2, wa2]), w)
             opt_c, opt_a = _tree_where(learn, oc2, opt_c), _tree_where(learn, oa2, opt_a)
             diverged = diverged | ~jnp.all(jnp.isfinite(w))
+        elif st.sequential_replay:
+            # replay this sample now against the shadow weights (== the in-order replay at trial end)
+            sh = self.readout(pend, idx_prev, ag.phi_prev)
+            delta_s = r_td + p.gamma * v_t - sh[0]  # target r + gamma V_t (frozen) minus the current V
+            e_s = ag.u_prev - jnp.clip(sh[1], -p.actor_clip, p.actor_clip)
+            inc_s = jnp.stack([p.critic_lr * critic.increment(delta_s, ag.phi_prev, learn),
+                               p.actor_lr * jnp.where(gated, e_s, 0.0) * ag.phi_prev])
+            pend = self.accumulate(pend, idx_prev, inc_s)
         else:
             pend = self.accumulate(pend, idx_prev, jnp.stack([inc_c, inc_a]))
         # 9. motor command -----------------------------------------------------------------------
@@ -354,7 +370,7 @@ class _Kernel:
         agent = ag.replace(
             w=w, opt_c=opt_c, opt_a=opt_a, pend=pend,
             cand=jnp.where(learn & ~ag.cand_set, ag.x_prev, ag.cand), cand_set=ag.cand_set | learn,
-            x_prev=x, phi_prev=phi, idx_prev=ag.idx_prev if idx is None else idx, v_prev=v_t, e_prev=u - a_t, r_prev=r, phi_expl=phi_expl,
+            x_prev=x, phi_prev=phi, idx_prev=ag.idx_prev if idx is None else idx, v_prev=v_t, e_prev=u - a_t, u_prev=u, r_prev=r, phi_expl=phi_expl,
             vmax=ag.vmax.at[ph].set(vmx), vmin=ag.vmin.at[ph].set(vmn), ico=ico_state, theta_prev=obs.theta)
         # 11. move, or teleport on failure ------------------------------------------------------
         new_body = _tree_where(failure, body.reset(s.body), body.step(s.body, motor_u, motor_go, p))

@@ -136,6 +136,7 @@ class Static:
     td_previous_reward: bool
     centre_quirk: bool
     online: bool
+    sequential_replay: bool
     critic_opt: tuple
     actor_opt: tuple
     expl_form: str
@@ -197,6 +198,7 @@ def static_from_config(cfg: Config) -> Static:
         td_previous_reward=cfg.learning.td_reward == "previous",
         centre_quirk=cfg.learning.centre_quirk,
         online=cfg.learning.update == "online",
+        sequential_replay=cfg.learning.update == "batch" and cfg.learning.replay == "sequential",
         critic_opt=opt(cfg.learning.critic_optimizer),
         actor_opt=opt(cfg.learning.actor_optimizer),
         expl_form=cfg.exploration.form,
