@@ -11,6 +11,10 @@ paper:
 authors:
   with_ico: {mean: 258.0, sd: 161.05, source: "Results_ENV2.txt, n=40"}
 
+paper_variant:
+  exploration.v1_scale: 1.0   # Eq. 10 with Vmax and Vmin as printed
+  exploration.v0_scale: 1.0
+
 arena:
   x_range: [-8, 32]
   y_range: [-32, 8]

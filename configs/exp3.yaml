@@ -11,6 +11,11 @@ paper:
 authors:
   with_ico: {mean: 346.72, sd: 265.23, source: "AVG_trials.txt, n=60"}
 
+paper_variant:
+  exploration.zeta: 0.04      # the paper's value (the code uses 0.4)
+  exploration.v1_scale: 1.0
+  exploration.v0_scale: 1.0
+
 arena:
   x_range: [-0.5, 7.5]
   y_range: [-7, 1]

@@ -131,6 +131,10 @@ class RewardCfg:
     punish_threshold: Optional[float] = _f(None, lo=0.0, doc="-1 every step above (null: none)")
     failure_exempt_radius: Optional[float] = _f(None, lo=0.0, doc="no ray failure within d<this")
     trial_step_cap: Optional[int] = _f(None, lo=1)
+    mode: str = _f("steps", choices=("steps", "once"),
+                   doc="steps: +1 on each of A+1 steps inside D_r (code); once: +1 when reached (paper)")
+    punish_mode: str = _f("every_step", choices=("every_step", "on_entry"),
+                          doc="-1 on every step above the threshold (code) or once per entry (paper)")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -159,6 +163,8 @@ class LearningCfg:
     activation_threshold: float = _f(0.01, lo=0.0, hi=1.0)
     rbf_width: str = _f("half_spacing", choices=("half_spacing", "twice_spacing"))
     centre_quirk: bool = _f(True, doc="overwrite unit 0's centre with the first sample (library quirk)")
+    learn_in_test: bool = _f(True, doc="the critic (and clip-cut actor) learn in test trials (code)")
+    learn_when_explore_off: bool = _f(True, doc="learning continues in phases whose exploration is off (code)")
     update: str = _f("batch", choices=("batch", "online"),
                      doc="batch: weights frozen within a trial, samples applied at trial end; online: Algorithm 2")
     replay: str = _f("frozen_sum", choices=("frozen_sum", "sequential"),
@@ -230,6 +236,10 @@ class Config:
     ico: ICOCfg
     bind: BindCfg
     seeds: int = _f(60, lo=1, hi=1_000_000, doc="seeds per condition")
+    variant: str = _f("code", choices=("code", "paper"),
+                      doc="code: the authors' code (spec); paper: the paper's text where it differs (spec §5)")
+    # extra overrides of variant 'paper' for this experiment (e.g. Exp. 3's zeta 0.04)
+    paper_variant: tuple[tuple[str, Any], ...] = ()
     description: str = ""
     # condition name -> {dotted key: value}; every condition is run in the same batched call
     conditions: tuple[tuple[str, tuple[tuple[str, Any], ...]], ...] = (("default", ()),)
@@ -337,6 +347,10 @@ def _build(cls, data: dict, path: str):
         raw = data[f.name]
         if cls is Config and f.name == "conditions":
             value = _conditions(raw, sub)
+        elif cls is Config and f.name == "paper_variant":
+            if not isinstance(raw, dict):
+                raise ConfigError(f"{sub}: expected a mapping of dotted keys to values")
+            value = tuple((str(k), v) for k, v in raw.items())
         elif cls is Config and f.name in ("paper", "authors"):
             value = _paper(raw, sub)
         else:
@@ -468,6 +482,7 @@ def config_to_dict(obj) -> Any:
     if isinstance(obj, Config):
         out = {f.name: config_to_dict(getattr(obj, f.name)) for f in dataclasses.fields(obj)}
         out["conditions"] = {n: {k: v for k, v in ov} for n, ov in obj.conditions}
+        out["paper_variant"] = {k: v for k, v in obj.paper_variant}
         out["paper"] = {n: config_to_dict(v) for n, v in obj.paper}
         out["authors"] = {n: config_to_dict(v) for n, v in obj.authors}
         return out
@@ -536,8 +551,49 @@ def _set_path(data, keys, value, full):
         raise ConfigError(f"{full}: {'.'.join(keys[:-1])!r} is not a mapping")
 
 
+# The paper's text where it differs from the code (spec §5), one documented option each.
+PAPER_PRESET = (
+    ("learning.update", "online"),                 # Algorithm 2: updates inside the trial
+    ("reward.mode", "once"),                       # +1 once per subgoal reached
+    ("reward.punish_mode", "on_entry"),            # -1 when it hits an obstacle
+    ("bind.parity", "paper"),                      # Algorithm 1: even -> eps + a, odd -> eps
+    ("exploration.noise", "white"),                # white N(0, 1) exploration (Eq. 7 / 10)
+    ("exploration.value_scale", 1.0),              # V enters unscaled
+    ("learning.rbf_width", "twice_spacing"),       # width twice the neighbour distance
+    ("learning.activation_threshold", 0.0),        # no activation threshold
+    ("learning.learn_in_test", False),             # no learning in test trials ...
+    ("learning.learn_when_explore_off", False),    # ... or in phases whose exploration is off
+    ("ico.rule", "signed"),                        # dw1 = mu p dr0/dt
+)
+
+
+def _split_variant(overrides):
+    variant, rest = None, []
+    for ov in overrides:
+        if "=" in ov and ov.split("=", 1)[0].strip() == "variant":
+            variant = ov.split("=", 1)[1].strip()
+        else:
+            rest.append(ov)
+    return variant, rest
+
+
 def apply_overrides(cfg: Config, overrides, check_conditions=True) -> Config:
-    """Return a new config with ``dotted.key=value`` overrides applied (values parsed as YAML)."""
+    """Return a new config with ``dotted.key=value`` overrides applied (values parsed as YAML).
+
+    ``variant=paper`` applies :data:`PAPER_PRESET` and the config's ``paper_variant`` first, so
+    that explicit overrides still win.
+    """
+    variant, overrides = _split_variant(list(overrides))
+    if variant is not None and variant != cfg.variant:
+        if variant not in ("code", "paper"):
+            raise ConfigError(f"variant: must be one of code, paper; got {variant!r}")
+        if variant == "code":
+            raise ConfigError("variant: a 'paper' config cannot be turned back into 'code'; load the YAML again")
+        pre = [f"{k}={_yaml_dump_scalar(v)}" for k, v in PAPER_PRESET + cfg.paper_variant]
+        cfg = apply_overrides(cfg, pre, check_conditions=False)
+        data = config_to_dict(cfg)
+        data["variant"] = "paper"
+        cfg = _build(Config, data, "")
     data = config_to_dict(cfg)
     for ov in overrides:
         if "=" not in ov:

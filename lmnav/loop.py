@@ -84,6 +84,7 @@ class TaskState:
     total_steps: jnp.ndarray  # control steps simulated (all trials)
     trial_gated: jnp.ndarray  # CACLA-gated samples in the current trial
     trial_samples: jnp.ndarray  # stored samples in the current trial
+    above: jnp.ndarray  # a ray low-pass was above the punishment threshold on the last step
 
 
 @struct.dataclass
@@ -168,7 +169,7 @@ def init_state(static: Static, body, key, params: Params, record_weights: bool =
         explore_on=jnp.ones((nph,), bool), final=jnp.zeros((), bool), reset_pending=jnp.zeros((), bool),
         motor_u=jnp.zeros((), F32), motor_go=jnp.zeros((), F32), converged=jnp.zeros((), bool),
         trials=jnp.asarray(-1, I32), diverged=jnp.zeros((), bool), total_steps=z,
-        trial_gated=z, trial_samples=z,
+        trial_gated=z, trial_samples=z, above=jnp.zeros((), bool),
     )
     hist = History(
         steps=jnp.zeros((cap,), I32), reached=jnp.zeros((cap,), I32), test=jnp.zeros((cap,), bool),
@@ -272,7 +273,7 @@ class _Kernel:
             phi_prev=jnp.zeros_like(ag.phi_prev), v_prev=jnp.zeros((), F32), e_prev=jnp.zeros((), F32),
             r_prev=jnp.zeros((), F32), phi_expl=p.s0 * exploration.gaussian12(k_seed))
         task = tk.replace(
-            sd=z, counter=z, phase_steps=z, stepnumber=z, final=jnp.zeros((), bool),
+            sd=z, counter=z, phase_steps=z, stepnumber=z, final=jnp.zeros((), bool), above=jnp.zeros((), bool),
             reset_pending=jnp.zeros((), bool), epoch=new_epoch, explore_on=explore_on,
             converged=tk.converged | conv_now, trials=jnp.where(conv_now & ~tk.converged, new_epoch, tk.trials),
             diverged=tk.diverged | ~jnp.all(jnp.isfinite(w)), trial_gated=z, trial_samples=z)
@@ -308,9 +309,14 @@ class _Kernel:
         # 5. reward ---------------------------------------------------------------------------
         final = tk.final
         cur = jnp.minimum(sd, nph - 1)
-        punish = jnp.any(obs.rays > p.punish_threshold)
-        advance = ~punish & (tk.counter > st.reward_steps) & ~final
-        inside = ~punish & ~advance & ~final & (d_seq[cur] < p.reward_radius)
+        above = jnp.any(obs.rays > p.punish_threshold)
+        punish = above & ~tk.above if st.punish_on_entry else above
+        if st.reward_once:  # the paper: +1 once, on reaching the subgoal, and the phase switches
+            inside = ~above & ~final & (d_seq[cur] < p.reward_radius)
+            advance = inside
+        else:  # the code: +1 on each of A+1 steps inside D_r, the switch on the next step
+            advance = ~above & (tk.counter > st.reward_steps) & ~final
+            inside = ~above & ~advance & ~final & (d_seq[cur] < p.reward_radius)
         r = jnp.where(punish, -1.0, jnp.where(inside, 1.0, 0.0)).astype(F32)
         counter = jnp.where(advance, 0, tk.counter + inside.astype(I32))
         sd = sd + advance.astype(I32)
@@ -338,6 +344,10 @@ class _Kernel:
         u = policy.bind(a_t, eps, ico_out, ico_out != 0.0, test, ~tk.explore_on[ph], tk.epoch, p, parity=st.parity)
         # 8. learning sample --------------------------------------------------------------------
         learn = ~failure & (stepnumber >= st.learn_from_step) & act
+        if not st.learn_in_test:
+            learn = learn & ~test
+        if not st.learn_when_explore_off:
+            learn = learn & tk.explore_on[ph]
         r_td = ag.r_prev if st.td_previous_reward else r
         delta = critic.td_error(r_td, v_t, ag.v_prev, p.gamma)
         delta_p = actor.cacla_value(r_td, v_t, ag.v_prev)
@@ -376,7 +386,7 @@ class _Kernel:
         new_body = _tree_where(failure, body.reset(s.body), body.step(s.body, motor_u, motor_go, p))
         task = tk.replace(
             sd=sd, counter=counter, phase_steps=phase_steps, stepnumber=stepnumber + 1, final=final,
-            reset_pending=failure, motor_u=motor_u, motor_go=motor_go, diverged=diverged,
+            above=above, reset_pending=failure, motor_u=motor_u, motor_go=motor_go, diverged=diverged,
             total_steps=tk.total_steps + act.astype(I32),
             trial_gated=tk.trial_gated + gated.astype(I32), trial_samples=tk.trial_samples + learn.astype(I32))
         new = LoopState(key=key, body=new_body, sensors=sens, agent=agent, task=task, hist=s.hist)

@@ -136,6 +136,10 @@ class Static:
     td_previous_reward: bool
     centre_quirk: bool
     online: bool
+    reward_once: bool
+    punish_on_entry: bool
+    learn_in_test: bool
+    learn_when_explore_off: bool
     sequential_replay: bool
     critic_opt: tuple
     actor_opt: tuple
@@ -198,6 +202,10 @@ def static_from_config(cfg: Config) -> Static:
         td_previous_reward=cfg.learning.td_reward == "previous",
         centre_quirk=cfg.learning.centre_quirk,
         online=cfg.learning.update == "online",
+        reward_once=cfg.reward.mode == "once",
+        punish_on_entry=cfg.reward.punish_mode == "on_entry",
+        learn_in_test=cfg.learning.learn_in_test,
+        learn_when_explore_off=cfg.learning.learn_when_explore_off,
         sequential_replay=cfg.learning.update == "batch" and cfg.learning.replay == "sequential",
         critic_opt=opt(cfg.learning.critic_optimizer),
         actor_opt=opt(cfg.learning.actor_optimizer),

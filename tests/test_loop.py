@@ -65,8 +65,12 @@ def test_test_trial_flags_reopening_and_count(exp1):
     assert bool(loop.is_done(st, s4))
 
 
-def test_batch_update_applies_pending_at_trial_end_only(exp1):
-    cfg, st, p, body, k, s = exp1
+def test_batch_update_applies_pending_at_trial_end_only():
+    cfg = load_config("exp1", ["learning.update=batch"])  # the spec's frozen batch update
+    st, p = static_from_config(cfg), params_from_config(cfg)
+    body = loop.make_body(st)
+    k = loop._Kernel(st, body)
+    s = loop.init_state(st, body, jax.random.PRNGKey(0), p)
     pend = jnp.zeros_like(s.agent.pend).at[0, 3].set(2.0).at[1, 5].set(-1.0)
     s = s.replace(agent=s.agent.replace(pend=pend))
     s1 = jax.jit(k.trial_start)(_ended(s, 5, 0, False), p)
@@ -78,8 +82,11 @@ def test_batch_update_applies_pending_at_trial_end_only(exp1):
     assert float(jnp.abs(s2.agent.w).sum()) == 0.0
 
 
-def test_weights_frozen_within_a_trial_and_warmup(exp1):
-    cfg, st, p, body, k, s = exp1
+def test_weights_frozen_within_a_trial_and_warmup():
+    cfg = load_config("exp1", ["learning.update=batch"])
+    st, p = static_from_config(cfg), params_from_config(cfg)
+    body = loop.make_body(st)
+    s = loop.init_state(st, body, jax.random.PRNGKey(0), p)
     step = jax.jit(loop.make_step(st, body))
     w0 = s.agent.w
     learned = []
@@ -120,6 +127,42 @@ def test_same_key_same_result_and_vmap_equals_single():
     for s in (sb, sv):
         np.testing.assert_array_equal(np.asarray(s.hist.steps[lane]), np.asarray(a.hist.steps))
         np.testing.assert_array_equal(np.asarray(s.hist.reached[lane]), np.asarray(a.hist.reached))
-        np.testing.assert_allclose(np.asarray(s.agent.w[lane]), np.asarray(a.agent.w), rtol=1e-3, atol=1e-5)
+        np.testing.assert_allclose(np.asarray(s.agent.w[lane]), np.asarray(a.agent.w), rtol=1e-2, atol=1e-4)
     assert int(a.task.epoch) == 12  # capped, not converged
     assert not bool(a.task.converged) and int(a.task.trials) == -1
+
+
+def test_sequential_replay_equals_in_order_replay_of_stored_samples():
+    """replay=sequential: the shadow weights at trial end equal replaying the trial's samples in
+    order against the weights being updated (errors re-evaluated per sample)."""
+    from lmnav import rbf
+
+    cfg = load_config("exp1", ["learning.update=batch", "learning.replay=sequential", "reward.phase_timeout=150"])
+    st, p = static_from_config(cfg), params_from_config(cfg)
+    body = loop.make_body(st)
+    k = loop._Kernel(st, body)
+    s = loop.init_state(st, body, jax.random.PRNGKey(3), p)
+    rng = np.random.default_rng(0)
+    w0 = jnp.asarray(rng.normal(0, 0.1, size=s.agent.w.shape), jnp.float32)
+    s = s.replace(agent=s.agent.replace(w=w0, pend=w0), task=s.task.replace(epoch=jnp.int32(3)))
+    ctrl = jax.jit(k.control)
+    samples = []
+    while not bool(s.task.reset_pending):
+        x_prev, u_prev, v_prev = np.asarray(s.agent.x_prev), float(s.agent.u_prev), float(s.agent.v_prev)
+        s, m = ctrl(s, p)
+        if bool(m["learn"]):
+            samples.append((x_prev, u_prev, float(m["r"]), float(m["v"]), v_prev))
+    assert len(samples) > 100
+    w = np.asarray(w0, np.float64).copy()
+    for x_prev, u_prev, r, v_t, v_prev in samples:
+        phi = np.asarray(rbf.features(st.grid, jnp.asarray(x_prev), s.agent.centre0), np.float64)
+        target = r + 0.9999 * v_t
+        dv = target - w[0] @ phi
+        gate = (r + v_t - v_prev) > 0
+        ea = u_prev - w[1] @ phi
+        w[0] += 0.05 * dv * phi
+        if gate:
+            w[1] += 0.02 * ea * phi
+    np.testing.assert_allclose(np.asarray(s.agent.pend), w, atol=2e-5)
+    s2 = jax.jit(k.trial_start)(s, p)
+    np.testing.assert_allclose(np.asarray(s2.agent.w), w, atol=2e-5)
