@@ -29,6 +29,7 @@ import numpy as np
 from flax import struct
 
 from lmnav import rbf
+from lmnav import task as task_mod
 from lmnav.envs import sensors as sensors_mod
 from lmnav.envs.kinematic import KinematicBody
 from lmnav.learner import actor, critic, exploration, ico as ico_mod, policy
@@ -302,25 +303,10 @@ class _Kernel:
         stepnumber = tk.stepnumber
         # 3. failure --------------------------------------------------------------------------
         d_seq = obs.d[seq]
-        exempt = jnp.any(d_seq < p.failure_exempt_radius)
-        ray_fail = jnp.any(obs.rays > p.failure_threshold) & ~exempt
-        failure = (tk.final | (phase_steps > st.phase_timeout) | ray_fail
-                   | (stepnumber + 1 > st.trial_step_cap))
+        failure = task_mod.failure(st, p, d_seq, obs.rays, tk.final, phase_steps, stepnumber + 1)
         # 5. reward ---------------------------------------------------------------------------
-        final = tk.final
-        cur = jnp.minimum(sd, nph - 1)
-        above = jnp.any(obs.rays > p.punish_threshold)
-        punish = above & ~tk.above if st.punish_on_entry else above
-        if st.reward_once:  # the paper: +1 once, on reaching the subgoal, and the phase switches
-            inside = ~above & ~final & (d_seq[cur] < p.reward_radius)
-            advance = inside
-        else:  # the code: +1 on each of A+1 steps inside D_r, the switch on the next step
-            advance = ~above & (tk.counter > st.reward_steps) & ~final
-            inside = ~above & ~advance & ~final & (d_seq[cur] < p.reward_radius)
-        r = jnp.where(punish, -1.0, jnp.where(inside, 1.0, 0.0)).astype(F32)
-        counter = jnp.where(advance, 0, tk.counter + inside.astype(I32))
-        sd = sd + advance.astype(I32)
-        final = final | (advance & (sd >= nph))
+        rw = task_mod.reward_step(st, p, d_seq, obs.rays, sd, tk.counter, tk.final, tk.above)
+        r, advance, above, sd, counter, final = rw.r, rw.advance, rw.above, rw.sd, rw.counter, rw.final
         phase_steps = jnp.where(advance, 0, phase_steps)
         phi_expl = jnp.where(advance, p.s0 * g_seed, ag.phi_expl)
         ph = jnp.minimum(sd, nph - 1)

@@ -46,6 +46,7 @@ import numpy as np
 from brax.envs.base import Env, State
 from flax import struct
 
+from lmnav import task as task_mod
 from lmnav.config import Config, ConfigError, apply_overrides, load_config
 from lmnav.envs import sensors as sensors_mod
 from lmnav.envs.physics import BACKENDS, make_body
@@ -151,26 +152,12 @@ class BraxNavEnv(Env):
         d_seq = obs.d[self._seq]
         phase_steps = nav.phase_steps + 1
         steps = nav.steps + 1
-        # reward (spec §1.8, as lmnav.loop): punishment, else subgoal counter / phase switch
-        final = nav.final
-        cur = jnp.minimum(nav.sd, nph - 1)
-        above = jnp.any(obs.rays > p.punish_threshold)
-        punish = above & ~nav.above if getattr(st, "punish_on_entry", False) else above
-        if getattr(st, "reward_once", False):  # the paper's variant: +1 once, then the switch
-            inside = ~above & ~final & (d_seq[cur] < p.reward_radius)
-            advance = inside
-        else:  # the code: +1 on each of A+1 steps inside D_r, the switch on the next step
-            advance = ~above & (nav.counter > st.reward_steps) & ~final
-            inside = ~above & ~advance & ~final & (d_seq[cur] < p.reward_radius)
-        reward = jnp.where(punish, -1.0, jnp.where(inside, 1.0, 0.0)).astype(F32)
-        counter = jnp.where(advance, 0, nav.counter + inside.astype(I32))
-        sd = nav.sd + advance.astype(I32)
-        final = final | (advance & (sd >= nph))
-        phase_steps = jnp.where(advance, 0, phase_steps)
-        # termination (spec §1.9)
-        exempt = jnp.any(d_seq < p.failure_exempt_radius)
-        ray_fail = jnp.any(obs.rays > p.failure_threshold) & ~exempt
-        done = final | (phase_steps > st.phase_timeout) | ray_fail | (steps > st.trial_step_cap)
+        # reward and termination: the same functions as the learner loop (spec §1.8, §1.9)
+        rw = task_mod.reward_step(st, p, d_seq, obs.rays, nav.sd, nav.counter, nav.final, nav.above)
+        sd, counter, final, above, reward = rw.sd, rw.counter, rw.final, rw.above, rw.r
+        inside, punish = rw.inside, rw.punish
+        phase_steps = jnp.where(rw.advance, 0, phase_steps)
+        done = task_mod.failure(st, p, d_seq, obs.rays, final, phase_steps, steps)
         nav = NavState(body=body, sensors=sens, sd=sd, counter=counter, phase_steps=phase_steps,
                        steps=steps, final=final, above=above, key=key)
         metrics = dict(subgoal=sd.astype(F32), rewarded=inside.astype(F32), punished=punish.astype(F32))
