@@ -1,0 +1,565 @@
+"""A plain NumPy (float32) control step for ONE seed: the hand-written baseline and a parity oracle.
+
+This is what a user would write without JAX: Python control flow, one function call per control
+step, dense RBF features over every unit, separate weight and pending-increment arrays. It follows
+``lmnav.loop._Kernel`` operation by operation (``trial_start`` when the previous step flagged a
+reset, then ``control``: sense, input, failure, reward, ICO, network / exploration / bind, learning
+sample, motor, store, move or teleport), with the kinematic body of ``lmnav.envs.kinematic``.
+All three weight-update modes are mirrored: online (per sample), batch ``frozen_sum`` (the trial's
+increments summed against frozen weights, applied at the next trial start) and batch
+``sequential`` (each sample replayed at once into shadow weights, copied in at the trial start).
+
+Randomness is an input, so that the oracle can consume exactly the draws of the JAX kernel:
+
+* ``rand_control``: the (n_noise + 24,) uniform vector ``_Kernel.control`` draws each step
+  (``key, k = split(key)``; ``uniform(k, (n_noise + 24,))``): the sensor noise, the exploration
+  Gaussian g and the phase re-seed Gaussian;
+* ``gaussian_seed``: the trial-start Gaussian ``gaussian12(k_seed)`` (``key, k_seed = split(key)``),
+  needed only when the step begins with a trial start.
+
+:func:`jax_draws` extracts both from a JAX key as the kernel does; :meth:`NumpyAgent.step_jax_rng`
+advances the agent's own copy of the key with it, and :meth:`NumpyAgent.step_numpy_rng` draws from
+a NumPy generator instead (the stand-alone baseline). Only the kinematic body and the ``sgd``
+optimizer (the default: w += lr * increments) are implemented.
+
+Usage::
+
+    agent = NumpyAgent.from_jax_state(static, params, state)   # one lane of a LoopState
+    m = agent.step_jax_rng()          # or agent.step(rand_control, gaussian_or_None)
+    m["v"], m["a"], m["u"], agent.w, agent.pend
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+
+F32 = np.float32
+
+__all__ = ["NumpyAgent", "jax_draws", "n_noise", "rbf_features"]
+
+
+def n_noise(static) -> int:
+    """Length of the sensor-noise part of the control step's uniform vector."""
+    return 2 * len(static.lm_xy) + len(static.rays.ranges)
+
+
+# --------------------------------------------------------------------------------------------
+# Random draws of the JAX kernel
+# --------------------------------------------------------------------------------------------
+
+_DRAW_CACHE: dict = {}
+
+
+def _draw_fns(nn: int):
+    if nn not in _DRAW_CACHE:
+        import jax
+        import jax.numpy as jnp
+
+        from lmnav.learner.exploration import gaussian12
+
+        @jax.jit
+        def control_draw(key):
+            key, k = jax.random.split(key)
+            return key, jax.random.uniform(k, (nn + 24,), jnp.float32)
+
+        @jax.jit
+        def seed_draw(key):
+            key, k_seed = jax.random.split(key)
+            return key, gaussian12(k_seed)
+
+        _DRAW_CACHE[nn] = (control_draw, seed_draw)
+    return _DRAW_CACHE[nn]
+
+
+def jax_draws(static, key, trial_start: bool):
+    """(new_key, rand_control, gaussian_seed or None) exactly as one JAX step draws them.
+
+    trial_start: the step begins with a trial start (``reset_pending`` and not done); then
+    ``_Kernel.trial_start`` splits first (``key, k_seed = split(key)``, ``gaussian12(k_seed)``),
+    and ``_Kernel.control`` splits the remaining key (``key, k = split(key)``,
+    ``uniform(k, (n_noise + 24,))``).
+    """
+    control_draw, seed_draw = _draw_fns(n_noise(static))
+    gauss = None
+    if trial_start:
+        key, g = seed_draw(key)
+        gauss = F32(np.asarray(g))
+    key, rnd = control_draw(key)
+    return key, np.asarray(rnd, F32), gauss
+
+
+# --------------------------------------------------------------------------------------------
+# Geometry (lmnav.envs.geometry in NumPy)
+# --------------------------------------------------------------------------------------------
+
+
+def _obstacle_arrays(obs):
+    c = np.array(obs.centre, np.float64).astype(F32)
+    h = np.array(obs.half, np.float64).astype(F32)
+    yaw = np.array(obs.yaw, np.float64)
+    return c, h, np.cos(yaw).astype(F32), np.sin(yaw).astype(F32)
+
+
+def _to_local(c, cs, sn, px, py):
+    dx, dy = px - c[..., 0], py - c[..., 1]
+    return cs * dx + sn * dy, -sn * dx + cs * dy
+
+
+def cast_rays(boxes, origins, dirs, ranges):
+    """Hit length of each ray (R,), clipped to its range; boxes = _obstacle_arrays(...)."""
+    c, h, cs, sn = boxes
+    ox, oy = _to_local(c[None], cs[None], sn[None], origins[:, None, 0], origins[:, None, 1])
+    dx = cs[None] * dirs[:, None, 0] + sn[None] * dirs[:, None, 1]
+    dy = -sn[None] * dirs[:, None, 0] + cs[None] * dirs[:, None, 1]
+    big = F32(1e9)
+
+    def slab(o, d, hh):
+        safe = np.where(np.abs(d) > F32(1e-12), d, F32(1e-12))
+        t1, t2 = (-hh - o) / safe, (hh - o) / safe
+        lo, hi = np.minimum(t1, t2), np.maximum(t1, t2)
+        inside = np.abs(o) <= hh
+        par = np.abs(d) <= F32(1e-12)
+        lo = np.where(par, np.where(inside, -big, big), lo)
+        hi = np.where(par, np.where(inside, big, -big), hi)
+        return lo, hi
+
+    lx, hx = slab(ox, dx, h[None, :, 0])
+    ly, hy = slab(oy, dy, h[None, :, 1])
+    tmin, tmax = np.maximum(lx, ly), np.minimum(hx, hy)
+    hit = tmax >= np.maximum(tmin, F32(0))
+    t = np.where(hit, np.maximum(tmin, F32(0)), big)
+    return np.minimum(np.min(t, axis=1), ranges)
+
+
+def collides(boxes, px, py, radius: float) -> bool:
+    c, h, cs, sn = boxes
+    lx, ly = _to_local(c, cs, sn, px, py)
+    qx, qy = np.clip(lx, -h[:, 0], h[:, 0]), np.clip(ly, -h[:, 1], h[:, 1])
+    return bool(np.any(np.square(lx - qx) + np.square(ly - qy) < F32(radius * radius)))
+
+
+# --------------------------------------------------------------------------------------------
+# RBF network (lmnav.rbf.features, dense)
+# --------------------------------------------------------------------------------------------
+
+
+def rbf_features(centres, sigmas, threshold, x, centre0=None):
+    """Dense thresholded normalised features phi(x) over the full grid (float32).
+
+    centres: list of float32 per-dimension centre arrays; sigmas: python floats.
+    """
+    gs = [np.exp(F32(-0.5) * np.square((x[d] - c) / F32(s))) for d, (c, s) in enumerate(zip(centres, sigmas))]
+    a = gs[0]
+    for g in gs[1:]:
+        a = (a[:, None] * g[None, :]).reshape(-1)
+    if centre0 is not None:
+        sig = np.asarray(sigmas, F32)
+        a = a.copy()
+        a[0] = np.exp(F32(-0.5) * np.sum(np.square((x - centre0) / sig)))
+    s = np.sum(a)
+    phi = a / s if s > 0 else a
+    if threshold > 0:
+        phi = np.where(phi < F32(threshold), F32(0), phi)
+    return phi.astype(F32, copy=False)
+
+
+def _clip(x, lo, hi):
+    return np.minimum(np.maximum(x, lo), hi)
+
+
+# --------------------------------------------------------------------------------------------
+# The agent
+# --------------------------------------------------------------------------------------------
+
+
+class NumpyAgent:
+    """One seed of Algorithm 2 in NumPy: call :meth:`step` once per control step."""
+
+    def __init__(self, static, params):
+        st = static
+        if st.critic_opt[0] != "sgd" or st.actor_opt[0] != "sgd":
+            raise NotImplementedError("the NumPy baseline implements the sgd optimizer only")
+        self.static = st
+        self.p = {f.name: F32(np.asarray(getattr(params, f.name))) for f in dataclasses.fields(params)}
+        self.critic_lr, self.actor_lr = self.p["critic_lr"], self.p["actor_lr"]
+        g = st.grid
+        self.centres = [np.asarray(c, F32) for c in g.centres]
+        self.sigmas = list(g.sigmas)
+        self.threshold = g.threshold
+        self.N, self.D = g.size, g.dims
+        self.nph, self.nl = len(st.seq), len(st.lm_xy)
+        self.seq = np.asarray(st.seq, np.int64)
+        self.lm_xy = np.array(st.lm_xy, np.float64).astype(F32)
+        self.lm_dz = np.array(st.lm_dz, np.float64).astype(F32)
+        self.ranges = np.asarray(st.rays.ranges, F32)
+        self.ray_off = np.asarray(st.rays.offsets, F32)
+        self.ray_ang = np.asarray(st.rays.angles, F32)
+        self.groups = st.rays.groups
+        self.reset_mask = np.asarray(st.bearing_reset, bool)
+        self.boxes = _obstacle_arrays(st.obstacles)
+        self.n_noise = n_noise(st)
+        self.key = None
+        self.history: list[dict] = []
+        self._init_state()
+
+    # -- state ------------------------------------------------------------------------------
+    def _init_state(self):
+        st, N, D, nph, nl = self.static, self.N, self.D, self.nph, self.nl
+        self.x, self.y, self.psi = self._start_pose()
+        self.noise = np.zeros(self.n_noise, F32)
+        self.comp = np.zeros((nl, 2), F32)
+        self.bearing = np.zeros(nl, F32)
+        self.dist_f = np.zeros(nl, F32)
+        self.rays = np.zeros(len(self.groups), F32)
+        self.w = np.zeros((2, N), F32)
+        self.pend = np.zeros((2, N), F32)
+        self.centre0 = st.grid.centre_of(0).astype(F32)
+        self.cand = np.zeros(D, F32)
+        self.cand_set = False
+        self.x_prev = np.zeros(D, F32)
+        self.phi_prev = np.zeros(N, F32)
+        self.v_prev = self.e_prev = self.u_prev = self.r_prev = F32(0)
+        self.phi_expl = F32(0)
+        self.vmax = np.full(nph, 0.001, F32)
+        self.vmin = np.full(nph, -0.001, F32)
+        self.ico_w1, self.ico_locked, self.ico_index, self.ico_old, self.ico_out = F32(0), False, 0, F32(0), F32(0)
+        self.theta_prev = np.zeros(nl, F32)
+        self.sd = self.counter = self.phase_steps = self.stepnumber = 0
+        self.epoch = st.first_epoch
+        self.explore_on = np.ones(nph, bool)
+        self.final = self.reset_pending = False
+        self.motor_u, self.motor_go = F32(0), F32(0)
+        self.converged, self.trials, self.diverged = False, -1, False
+        self.total_steps = self.trial_gated = self.trial_samples = 0
+
+    def _start_pose(self):
+        x, y, h = self.static.start
+        return F32(x), F32(y), F32(math.radians(h))
+
+    @classmethod
+    def fresh(cls, static, params, rng: np.random.Generator) -> "NumpyAgent":
+        """A new run with NumPy randomness (Phi_0 = s0 * gaussian12)."""
+        ag = cls(static, params)
+        ag.phi_expl = F32(ag.p["s0"] * _gaussian12(rng))
+        return ag
+
+    @classmethod
+    def from_jax_state(cls, static, params, s) -> "NumpyAgent":
+        """Copy one lane of a ``lmnav.loop.LoopState`` (unbatched leaves) with the kinematic body."""
+        ag = cls(static, params)
+        a, t, sn, b = s.agent, s.task, s.sensors, s.body
+        f = lambda v: F32(np.asarray(v))  # noqa: E731
+        arr = lambda v: np.array(v, F32)  # noqa: E731
+        ag.key = s.key
+        ag.x, ag.y, ag.psi = f(b.x), f(b.y), f(b.psi)
+        ag.noise, ag.comp, ag.bearing, ag.dist_f, ag.rays = arr(sn.noise), arr(sn.comp), arr(sn.bearing), arr(
+            sn.dist_f), arr(sn.rays)
+        ag.w, ag.pend = arr(a.w), arr(a.pend)
+        ag.critic_lr = f(a.opt_c.hyperparams["learning_rate"])
+        ag.actor_lr = f(a.opt_a.hyperparams["learning_rate"])
+        ag.centre0, ag.cand, ag.cand_set = arr(a.centre0), arr(a.cand), bool(a.cand_set)
+        ag.x_prev = arr(a.x_prev)
+        idx = np.asarray(a.idx_prev)
+        if idx.shape[0]:  # window features -> dense
+            dense = np.zeros(ag.N, F32)
+            np.add.at(dense, idx, arr(a.phi_prev))
+            ag.phi_prev = dense
+        else:
+            ag.phi_prev = arr(a.phi_prev)
+        ag.v_prev, ag.e_prev, ag.r_prev, ag.phi_expl = f(a.v_prev), f(a.e_prev), f(a.r_prev), f(a.phi_expl)
+        ag.u_prev = f(getattr(a, "u_prev", 0.0))
+        ag.vmax, ag.vmin = arr(a.vmax), arr(a.vmin)
+        ag.ico_w1, ag.ico_locked, ag.ico_index = f(a.ico.w1), bool(a.ico.locked), int(a.ico.index)
+        ag.ico_old, ag.ico_out = f(a.ico.old_input), f(a.ico.out)
+        ag.theta_prev = arr(a.theta_prev)
+        for name in ("sd", "counter", "phase_steps", "stepnumber", "epoch", "trials", "total_steps",
+                     "trial_gated", "trial_samples"):
+            setattr(ag, name, int(getattr(t, name)))
+        for name in ("final", "reset_pending", "converged", "diverged"):
+            setattr(ag, name, bool(getattr(t, name)))
+        ag.explore_on = np.array(t.explore_on, bool)
+        ag.motor_u, ag.motor_go = f(t.motor_u), f(t.motor_go)
+        return ag
+
+    def done(self) -> bool:
+        return self.converged or self.diverged or self.epoch >= self.static.epoch_cap
+
+    def needs_trial_start(self) -> bool:
+        """The next step begins with a trial start (and so consumes a ``gaussian_seed``)."""
+        return self.reset_pending and not self.done()
+
+    # -- one control step -------------------------------------------------------------------
+    def step(self, rand_control, gaussian_seed=None) -> dict:
+        """trial_start (if the previous step ended a trial) then control; returns the metrics."""
+        if self.needs_trial_start():
+            if gaussian_seed is None:
+                raise ValueError("this step starts a trial: pass gaussian_seed")
+            self.trial_start(gaussian_seed)
+        return self.control(np.asarray(rand_control, F32))
+
+    def step_jax_rng(self) -> dict:
+        """One step with the draws the JAX kernel takes from this agent's key (from_jax_state)."""
+        self.key, rnd, gauss = jax_draws(self.static, self.key, self.needs_trial_start())
+        return self.step(rnd, gauss)
+
+    def step_numpy_rng(self, rng: np.random.Generator) -> dict:
+        """One step with NumPy randomness (the stand-alone baseline)."""
+        gauss = _gaussian12(rng) if self.needs_trial_start() else None
+        return self.step(rng.random(self.n_noise + 24, dtype=F32), gauss)
+
+    def trial_start(self, gaussian_seed):
+        st, p, nph = self.static, self.p, self.nph
+        rp = self.reset_pending and not self.done()
+        if not rp:
+            return
+        was_test = (self.epoch % st.test_every) == 0
+        new_epoch = self.epoch + 1
+        on_after = np.zeros(nph, bool) if self.final else (np.arange(nph) >= self.sd)
+        tested = was_test
+        if tested:
+            self.explore_on = on_after.copy()
+        conv_now = tested and not on_after.any()
+        apply = not st.online
+        if st.skip_first_trial:
+            apply = apply and self.epoch != st.first_epoch
+        if getattr(st, "sequential_replay", False):  # the shadow weights hold the in-order replay
+            if apply:
+                self.w = self.pend.copy()
+        elif apply:  # sgd: w <- w + lr * sum of the trial's increments
+            self.w = np.stack([self.w[0] + self.critic_lr * self.pend[0], self.w[1] + self.actor_lr * self.pend[1]])
+        if st.centre_quirk and self.epoch == st.first_epoch and self.cand_set:
+            self.centre0 = self.cand.copy()
+        gated = F32(self.trial_gated) / F32(max(self.trial_samples, 1))
+        self.history.append(dict(epoch=self.epoch, steps=self.stepnumber, reached=self.sd, test=was_test,
+                                 w1=self.ico_w1, wa_absmax=F32(np.max(np.abs(self.w[1]))), gated=gated))
+        self.pend = self.w.copy() if getattr(st, "sequential_replay", False) else np.zeros_like(self.pend)
+        self.x_prev = np.zeros_like(self.x_prev)
+        self.phi_prev = np.zeros_like(self.phi_prev)
+        self.v_prev = self.e_prev = self.u_prev = self.r_prev = F32(0)
+        self.phi_expl = F32(p["s0"] * F32(gaussian_seed))
+        self.sd = self.counter = self.phase_steps = self.stepnumber = 0
+        self.final = self.reset_pending = False
+        self.epoch = new_epoch
+        if conv_now and not self.converged:
+            self.trials = new_epoch
+        self.converged = self.converged or conv_now
+        self.diverged = self.diverged or not bool(np.all(np.isfinite(self.w)))
+        self.trial_gated = self.trial_samples = 0
+        self.bearing = np.where(self.reset_mask, F32(0), self.bearing)
+        self.dist_f = np.zeros_like(self.dist_f)
+        self.rays = np.zeros_like(self.rays)
+
+    def _sense(self, u_noise):
+        """Sensors (lmnav.envs.sensors.update): returns theta~, d, d~, rays."""
+        st, p = self.static, self.p
+        x, y, psi = self.x, self.y, self.psi
+        # landmark channels
+        dx, dy = self.lm_xy[:, 0] - x, self.lm_xy[:, 1] - y
+        c, s = np.cos(psi), np.sin(psi)
+        fwd = c * dx + s * dy
+        left = -s * dx + c * dy
+        if st.kind == "nimm":
+            norm = np.sqrt(fwd * fwd + left * left + self.lm_dz * self.lm_dz)
+            raw = np.stack([fwd * norm, -left * norm], -1)
+        else:
+            raw = np.stack([fwd, left], -1)
+        # rays
+        cp, sp = np.cos(psi), np.sin(psi)
+        ox = x + cp * self.ray_off[:, 0] - sp * self.ray_off[:, 1]
+        oy = y + sp * self.ray_off[:, 0] + cp * self.ray_off[:, 1]
+        th = psi + self.ray_ang
+        lengths = cast_rays(self.boxes, np.stack([ox, oy], -1), np.stack([np.cos(th), np.sin(th)], -1), self.ranges)
+        ray_vals = np.maximum(F32(0), (self.ranges - lengths) / self.ranges)
+        # noise, bearings, distances, low-passes
+        n = self.nl
+        self.noise = p["noise_coef"] * self.noise + np.sqrt(F32(1) - p["noise_coef"]) * p["noise"] * u_noise
+        ch = raw + self.noise[:2 * n].reshape(n, 2)
+        if st.kind == "nimm":
+            theta = np.arctan2(ch[:, 1], ch[:, 0])
+            d = F32(0.001) * np.sqrt(ch[:, 0] ** 2 + ch[:, 1] ** 2)
+        else:
+            cf = p["component_filter"]
+            self.comp = cf * self.comp + (F32(1) - cf) * ch
+            theta = np.arctan2(self.comp[:, 1], self.comp[:, 0])
+            d = F32(0.1) * np.sqrt(self.comp[:, 0] ** 2 + self.comp[:, 1] ** 2)
+        bf, df, rf = p["bearing_filter"], p["distance_filter"], p["ray_filter"]
+        self.bearing = bf * self.bearing + (F32(1) - bf) * theta
+        self.dist_f = df * self.dist_f + (F32(1) - df) * d
+        rv = ray_vals + self.noise[2 * n:]
+        sums = np.array([sum(rv[i] for i in g) for g in self.groups], F32)
+        self.rays = rf * self.rays + (F32(1) - rf) * sums
+        return self.bearing.copy(), d, self.dist_f.copy(), self.rays.copy()
+
+    def _ico(self, d, theta, theta_prev, sd, test, evaluate):
+        """lmnav.learner.ico.step: returns (out, learned)."""
+        st, p = self.static, self.p
+        enabled = p["ico_enabled"] > 0.5
+        in_p = d < p["ico_P"]
+        any_in = bool(np.any(in_p)) and bool(enabled)
+        dm = np.where(in_p, d, F32(np.inf))
+        idx = int(np.argmin(dm))
+        dn, th = dm[idx], theta[idx]
+        ath = np.abs(th)
+        near = any_in and dn < p["ico_L"]
+        if st.ico_lock_release == "out_of_range":
+            locked = (self.ico_locked or near) and any_in
+        else:
+            changed = any_in and idx != self.ico_index
+            locked = (self.ico_locked and not changed) or near
+        active = any_in and not locked
+        reflex = F32(1) if dn < p["ico_R"] else F32(0)
+        out = F32(st.bearing_sign) * np.sign(th) * (self.ico_w1 * ath + p["w0"] * ath * reflex)
+        out = _clip(out, -p["ico_clip"], p["ico_clip"]) if active else F32(0)
+        old = np.abs(theta_prev[idx]) if st.ico_old_input == "same_landmark" else self.ico_old
+        learn = active and dn < p["ico_R"] and ath > p["theta_min"] and idx >= sd and bool(self.explore_on[idx])
+        if not st.ico_learn_in_test:
+            learn = learn and not test
+        if st.ico_rule == "abs":
+            dw = p["mu"] * np.abs(ath - old) * ath
+        else:
+            dw = p["mu"] * ath * (ath - old)
+        if evaluate:
+            if learn:
+                self.ico_w1 = F32(self.ico_w1 + dw)
+            self.ico_locked = bool(locked)
+            if any_in:
+                self.ico_index, self.ico_old = idx, F32(ath)
+            self.ico_out = F32(out)
+        return self.ico_out, bool(learn and evaluate)
+
+    def control(self, rnd) -> dict:
+        st, p, nph, nn = self.static, self.p, self.nph, self.n_noise
+        act = not self.done()
+        g = np.sum(rnd[nn:nn + 12]) - F32(6.0)
+        g_seed = np.sum(rnd[nn + 12:]) - F32(6.0)
+        pose = np.array([self.x, self.y, self.psi], F32)
+        # 1. sense
+        theta, d, d_f, rays = self._sense(F32(2.0) * rnd[:nn] - F32(1.0))
+        # 2. input
+        sd = self.sd
+        vals = []
+        for signal, li in st.inputs:
+            vals.append(F32(sd) if signal == "subgoal" else
+                        theta[li] if signal == "bearing" else d[li] if signal == "distance" else d_f[li])
+        x = np.array(vals, F32)
+        phase_steps = self.phase_steps + 1
+        stepnumber = self.stepnumber
+        # 3. failure
+        d_seq = d[self.seq]
+        exempt = bool(np.any(d_seq < p["failure_exempt_radius"]))
+        ray_fail = bool(np.any(rays > p["failure_threshold"])) and not exempt
+        failure = self.final or phase_steps > st.phase_timeout or ray_fail or stepnumber + 1 > st.trial_step_cap
+        # 5. reward
+        final = self.final
+        cur = min(sd, nph - 1)
+        punish = bool(np.any(rays > p["punish_threshold"]))
+        advance = not punish and self.counter > st.reward_steps and not final
+        inside = not punish and not advance and not final and d_seq[cur] < p["reward_radius"]
+        r = F32(-1.0) if punish else F32(1.0) if inside else F32(0.0)
+        counter = 0 if advance else self.counter + int(inside)
+        sd = sd + int(advance)
+        final = final or (advance and sd >= nph)
+        if advance:
+            phase_steps = 0
+        phi_expl = F32(p["s0"] * g_seed) if advance else self.phi_expl
+        ph = min(sd, nph - 1)
+        # 6. ICO
+        test = (self.epoch % st.test_every) == 0
+        evaluate = act
+        if st.ico_blackout > 0:
+            evaluate = evaluate and stepnumber > st.ico_blackout and not failure
+        ico_out, ico_learned = self._ico(d_seq, theta[self.seq], self.theta_prev[self.seq], sd, test, evaluate)
+        # 7. network, exploration, bind
+        c0 = self.centre0 if st.centre_quirk else None
+        phi = rbf_features(self.centres, self.sigmas, self.threshold, x, c0)
+        out = self.w @ phi
+        v_t = out[0]
+        a_t = _clip(out[1], -p["actor_clip"], p["actor_clip"])
+        v = p["value_scale"] * self.v_prev
+        vmax_p, vmin_p = self.vmax[ph], self.vmin[ph]
+        nmax, nmin = np.maximum(vmax_p, v), np.minimum(vmin_p, v)
+        hi_, lo_ = (nmax, nmin) if st.expl_update_before else (vmax_p, vmin_p)
+        v1, v0 = p["v1_scale"] * hi_, p["v0_scale"] * lo_
+        den = v1 - v0
+        if not np.abs(den) > 1e-12:
+            den = F32(1e-12)
+        m = _clip((v1 - v) / den, F32(0), F32(1))
+        k = _clip(p["expl_gain"] * m, p["expl_gain_min"], F32(1)) if p["expl_gain_min"] >= 0 else p["expl_gain"]
+        phi_expl = g if st.expl_white else (F32(1) - k) * g + k * phi_expl
+        amp = m * m if st.expl_form == "eq10" else m
+        eps = _clip(p["zeta"] * amp * phi_expl, -p["expl_clip"], p["expl_clip"])
+        ico_active = ico_out != 0
+        even = (self.epoch % 2) == 0
+        explore_only = even if st.parity == "code" else not even
+        if test or not self.explore_on[ph]:
+            u = a_t
+        elif explore_only or ico_active:
+            u = ico_out if ico_active else _clip(eps, -p["explore_only_clip"], p["explore_only_clip"])
+        else:
+            u = a_t + _clip(eps, -p["explore_add_clip"], p["explore_add_clip"])
+        u = F32(_clip(u, -p["final_clip"], p["final_clip"]))
+        # 8. learning sample
+        learn = not failure and stepnumber >= st.learn_from_step and act
+        r_td = self.r_prev if st.td_previous_reward else r
+        delta = r_td + p["gamma"] * v_t - self.v_prev
+        delta_p = r_td + v_t - self.v_prev
+        inc_c = (delta if learn else F32(0)) * self.phi_prev
+        gated = learn and delta_p > 0
+        inc_a = (self.e_prev if gated else F32(0)) * self.phi_prev
+        if st.online:
+            if learn:
+                self.w = np.stack([self.w[0] + self.critic_lr * inc_c, self.w[1] + self.actor_lr * inc_a])
+                self.diverged = self.diverged or not bool(np.all(np.isfinite(self.w)))
+        elif getattr(st, "sequential_replay", False):
+            # replay the sample at once against the shadow weights pend (the in-order replay)
+            sh = self.pend @ self.phi_prev
+            delta_s = r_td + p["gamma"] * v_t - sh[0]
+            e_s = self.u_prev - _clip(sh[1], -p["actor_clip"], p["actor_clip"])
+            self.pend[0] += p["critic_lr"] * ((delta_s if learn else F32(0)) * self.phi_prev)
+            self.pend[1] += p["actor_lr"] * (e_s if gated else F32(0)) * self.phi_prev
+        else:
+            self.pend[0] += inc_c
+            self.pend[1] += inc_a
+        # 9. motor command
+        motor_on = not failure and stepnumber >= st.motor_hold_steps
+        motor_u = u if motor_on else self.motor_u
+        motor_go = F32(0) if final else F32(1) if motor_on else self.motor_go
+        # 10. store for the next step
+        if learn and not self.cand_set:
+            self.cand = self.x_prev.copy()
+        self.cand_set = self.cand_set or learn
+        self.x_prev, self.phi_prev, self.v_prev, self.e_prev, self.r_prev = x, phi, F32(v_t), F32(u - a_t), r
+        self.u_prev = u
+        self.phi_expl = F32(phi_expl)
+        self.vmax[ph], self.vmin[ph] = nmax, nmin
+        self.theta_prev = theta
+        # 11. move, or teleport on failure
+        if failure:
+            self.x, self.y, self.psi = self._start_pose()
+        else:
+            self._move(motor_u, motor_go)
+        self.sd, self.counter, self.phase_steps, self.stepnumber = sd, counter, phase_steps, stepnumber + 1
+        self.final, self.reset_pending, self.motor_u, self.motor_go = final, failure, F32(motor_u), F32(motor_go)
+        self.total_steps += int(act)
+        self.trial_gated += int(gated)
+        self.trial_samples += int(learn)
+        return dict(u=u, a=F32(a_t), v=F32(v_t), eps=F32(eps), ico=F32(ico_out), r=r, delta=F32(delta), m=F32(m),
+                    x=x, pose=pose, failure=failure, learn=learn, ico_learned=ico_learned,
+                    delta_p=F32(delta_p), inc_c=inc_c, inc_a=inc_a)
+
+    def _move(self, u, go):
+        p, st = self.p, self.static
+        v = p["speed"] * (F32(1) - p["speed_drop"] * np.abs(u)) * go
+        om = -p["turn_rate"] * u * go
+        nx = self.x + v * np.cos(self.psi) * F32(st.dt)
+        ny = self.y + v * np.sin(self.psi) * F32(st.dt)
+        if not collides(self.boxes, nx, ny, st.body_radius):
+            self.x, self.y = F32(nx), F32(ny)
+        self.psi = F32(self.psi + om * F32(st.dt))
+
+
+def _gaussian12(rng: np.random.Generator):
+    return F32(np.sum(rng.random(12, dtype=F32)) - F32(6.0))
