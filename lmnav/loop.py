@@ -210,6 +210,7 @@ class _Kernel:
         self.reset_mask = jnp.asarray(static.bearing_reset)
         self.n_noise = 2 * static.n_landmarks + len(static.rays.ranges)
         self.windowed = _windowed(static)
+        self.plain_sgd = all(o[0] == "sgd" for o in (static.critic_opt, static.actor_opt))
 
     def features(self, x, centre0):
         """(idx, phi): the window of non-zero features (exact, fast) or (None, dense phi)."""
@@ -341,7 +342,13 @@ class _Kernel:
         inc_a, gated = actor.increment(delta_p, ag.e_prev, ag.phi_prev, learn)
         w, opt_c, opt_a, pend, diverged = ag.w, ag.opt_c, ag.opt_a, ag.pend, tk.diverged
         idx_prev = ag.idx_prev if self.windowed else None
-        if st.online:
+        if st.online and self.plain_sgd and idx_prev is not None:
+            # plain SGD: w + lr * inc at the window's units only (the same arithmetic as the
+            # optax sgd transformation applied to the dense increment, without touching all N)
+            lr = jnp.stack([p.critic_lr, p.actor_lr])[:, None]
+            w = self.accumulate(w, idx_prev, lr * jnp.stack([inc_c, inc_a]))
+            diverged = diverged | ~(jnp.all(jnp.isfinite(v_t)) & jnp.isfinite(a_t))
+        elif st.online:
             inc = self.accumulate(jnp.zeros_like(pend), idx_prev, jnp.stack([inc_c, inc_a]))
             wc2, oc2 = actor.apply_increment(self.tx_c, w[0], opt_c, inc[0])
             wa2, oa2 = actor.apply_increment(self.tx_a, w[1], opt_a, inc[1])

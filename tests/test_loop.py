@@ -166,3 +166,26 @@ def test_sequential_replay_equals_in_order_replay_of_stored_samples():
     np.testing.assert_allclose(np.asarray(s.agent.pend), w, atol=2e-5)
     s2 = jax.jit(k.trial_start)(s, p)
     np.testing.assert_allclose(np.asarray(s2.agent.w), w, atol=2e-5)
+
+
+def test_online_sparse_sgd_equals_dense_optax_path():
+    """The window-only SGD update equals the optax sgd transformation on the dense increment."""
+    cfg = load_config("exp1", ["learning.epoch_cap=3"])
+    st, p = static_from_config(cfg), params_from_config(cfg)
+    body = loop.make_body(st)
+    outs = []
+    for sparse in (True, False):
+        k = loop._Kernel(st, body)
+        k.plain_sgd = sparse
+
+        def step(s, k=k):
+            s = jax.lax.cond(s.task.reset_pending, k.trial_start, lambda a, b: a, s, p)
+            return k.control(s, p)[0]
+
+        s = loop.init_state(st, body, jax.random.PRNGKey(5), p)
+        w0 = jnp.asarray(np.random.default_rng(1).normal(0, 0.2, size=s.agent.w.shape), jnp.float32)
+        s = s.replace(agent=s.agent.replace(w=w0), task=s.task.replace(epoch=jnp.int32(1)))
+        s = jax.jit(lambda s: jax.lax.fori_loop(0, 4000, lambda i, c: step(c), s))(s)
+        outs.append(np.asarray(s.agent.w))
+        assert np.abs(outs[-1] - np.asarray(w0)).max() > 1e-4  # it learned
+    np.testing.assert_allclose(outs[0], outs[1], rtol=0, atol=1e-6)
