@@ -1,69 +1,344 @@
 """A statistics study end to end: run (with checkpoints and resume), report, write results/figures.
 
-Used by ``python -m experiments.stats``; importable for notebooks.
+Used by ``python -m experiments.stats``; importable for notebooks::
+
+    res = run_with_checkpoints(cfg, seeds=4, chunk_steps=20_000, checkpoint_dir="ck")
+    print(report(cfg, res))
+    write_outputs(cfg, res, "out")      # stats.json, trials.csv, policies/, figures
+
+Checkpoints (``checkpoint_dir``): the whole batched loop state is saved after every chunk with
+orbax (``lmnav.io.checkpoint``: per-leaf sha256, no pickle), the newest ``keep`` are kept. Each
+carries the study identity (config, seeds, base seed, physics, conditions) as a fingerprint and
+the chunk size. ``resume=True`` restores the newest one and continues; the per-lane results are
+then bitwise those of an uninterrupted run with the same chunk size: ``run_study`` picks the
+batch width of each chunk (lane compaction) from the state at the chunk boundary only, and the
+saved state is that state, bit for bit. The chunk size must match because the arithmetic of a
+lane is not bitwise independent of the batch width it runs in (XLA vectorises differently), so a
+different chunk size (a different width schedule) gives results that differ in the last bits.
+
+Divergence: the loop stops a lane whose weights become non-finite (``task.diverged``); in
+addition any lane whose final weights or ICO weight are non-finite is reported as diverged here.
+A diverged lane is never counted as converged; reports, ``stats.json`` and ``trials.csv`` list
+the diverged seeds.
 """
 
 from __future__ import annotations
 
+import contextlib
+import csv
 import dataclasses
+import io
+import sys
+import threading
+import time
 from pathlib import Path
 from typing import Callable, Optional
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 
 from lmnav import experiment, loop
 from lmnav.config import Config, config_to_dict
 from lmnav.experiment import StudyResult
 
-FORMAT = "lmnav-study-v1"
+FORMAT = "lmnav-study-v2"
+POLICIES_FORMAT = "lmnav-study-policies-1"
+ROLLOUT_KEY = 12345  # PRNG key of the greedy rollouts (figures and experiments.replay)
+PATH_COLUMNS = ("step", "x", "y", "psi", "u", "sd")
+
+
+# --------------------------------------------------------------------------------------------
+# Study identity (what a checkpoint must match to be resumed)
+# --------------------------------------------------------------------------------------------
+
+
+def study_identity(cfg: Config, seeds, seed, physics, condition_names) -> dict:
+    """Plain data naming a study: config (with every --set applied), seeds, base seed, physics,
+    conditions (in config order). Its fingerprint guards --resume."""
+    return {"format": FORMAT, "experiment": cfg.name, "config": config_to_dict(cfg), "seeds": int(seeds or cfg.seeds),
+            "seed": int(seed), "physics": physics, "conditions": list(condition_names)}
 
 
 def fingerprint_payload(cfg: Config, seeds, seed, physics, conditions) -> dict:
-    return {"format": FORMAT, "config": config_to_dict(cfg), "seeds": seeds or cfg.seeds, "seed": seed,
-            "physics": physics, "conditions": list(conditions) if conditions else None}
+    names = [c for c, _ in cfg.conditions]
+    if conditions:
+        names = [c for c in names if c in set(conditions)]
+    return study_identity(cfg, seeds, seed, physics, names)
+
+
+def _flatten(d, prefix="") -> dict:
+    out = {}
+    if isinstance(d, dict):
+        for k, v in d.items():
+            out.update(_flatten(v, f"{prefix}{k}."))
+    elif isinstance(d, list) and any(isinstance(x, (dict, list)) for x in d):
+        for i, v in enumerate(d):
+            out.update(_flatten(v, f"{prefix}{i}."))
+    else:
+        out[prefix[:-1]] = d
+    return out
+
+
+def describe_difference(saved: dict, now: dict, limit: int = 6) -> str:
+    """'seeds: 2 (checkpoint) vs 3 (now); learning.epoch_cap: 6 vs 7' for two study identities."""
+    a, b = _flatten(saved or {}), _flatten(now)
+    keys = [k for k in ("experiment", "seeds", "seed", "physics", "conditions", "format") if k in a or k in b]
+    keys += sorted(k for k in set(a) | set(b) if k not in keys)
+    diffs = [f"{k.removeprefix('config.')}: {a.get(k, '<absent>')!r} (checkpoint) vs {b.get(k, '<absent>')!r} (now)"
+             for k in keys if a.get(k, "<absent>") != b.get(k, "<absent>")]
+    if not diffs:
+        return "the study settings differ (code version?)"
+    more = f"; and {len(diffs) - limit} more" if len(diffs) > limit else ""
+    return "; ".join(diffs[:limit]) + more
+
+
+# --------------------------------------------------------------------------------------------
+# Running with checkpoints
+# --------------------------------------------------------------------------------------------
+
+
+class _DropLoopClosedNoise(io.TextIOBase):
+    """A sys.stderr wrapper that drops the 'RuntimeError: Event loop is closed' tracebacks which
+    orbax / tensorstore worker threads print after a failed (corrupt or truncated) read: the read
+    has already raised a CheckpointError, the tracebacks are noise that hides the one-line error."""
+
+    _NOISE = ("self._check_closed()", "raise RuntimeError('Event loop is closed')",
+              "RuntimeError: Event loop is closed")
+
+    def __init__(self, real):
+        self.real, self.buf, self.pending, self.lock = real, "", 0, threading.Lock()
+
+    def _noise(self, line: str) -> bool:
+        t = line.strip()
+        return t in self._NOISE or (t.startswith('File "') and "asyncio" in t and "base_events.py" in t
+                                    and ("call_soon_threadsafe" in t or "_check_closed" in t))
+
+    def _line(self, line: str) -> None:
+        if line.strip() == "Traceback (most recent call last):":
+            self.pending += 1
+        elif self._noise(line):
+            if line.strip().startswith('File "') and "call_soon_threadsafe" in line and self.pending:
+                self.pending -= 1  # that header opened a noise traceback
+        else:
+            self.real.write("Traceback (most recent call last):\n" * self.pending + line)
+            self.pending = 0
+
+    def write(self, s):
+        with self.lock:
+            self.buf += s
+            while "\n" in self.buf:
+                line, self.buf = self.buf.split("\n", 1)
+                self._line(line + "\n")
+        return len(s)
+
+    def flush(self):
+        self.real.flush()
+
+    def drain(self):
+        with self.lock:
+            self.real.write("Traceback (most recent call last):\n" * self.pending + self.buf)
+            self.pending, self.buf = 0, ""
+            self.real.flush()
+
+    def isatty(self):
+        return self.real.isatty()
+
+    def fileno(self):
+        return self.real.fileno()
+
+
+@contextlib.contextmanager
+def quiet_async_noise(wait_on_error_s: float = 0.5):
+    """Filter orbax's 'Event loop is closed' noise from sys.stderr while reading a checkpoint;
+    after a failed read, wait briefly so that the worker threads print (and are filtered) first."""
+    real, real_hook = sys.stderr, sys.unraisablehook
+    filt = _DropLoopClosedNoise(real)
+
+    def hook(u):
+        if not (isinstance(u.exc_value, RuntimeError) and "Event loop is closed" in str(u.exc_value)):
+            real_hook(u)
+
+    sys.stderr, sys.unraisablehook = filt, hook
+    try:
+        yield
+    except BaseException:
+        time.sleep(wait_on_error_s)
+        raise
+    finally:
+        sys.stderr, sys.unraisablehook = real, real_hook
+        filt.drain()
+
+
+def _short(e, limit: int = 260) -> str:
+    text = " ".join(str(e).split())
+    return text if len(text) <= limit else text[: limit - 5] + " ...)"
+
+
+def safe_name(name: str) -> str:
+    """A file-name component from a config-defined name (a condition): letters, digits, '.', '_'
+    and '-' only, no leading dot, so that no config can make lmnav write outside the output
+    directory given on the command line."""
+    import re
+
+    out = re.sub(r"[^A-Za-z0-9_.-]", "_", str(name)).lstrip(".")
+    return out or "_"
+
+
+def _older_hint(d: Path, step: int) -> str:
+    from lmnav.io import checkpoint as ckpt
+
+    older = [s for s in ckpt.all_steps(d) if s != step]
+    if not older:
+        return ""
+    return (f"; older checkpoints exist (chunks {', '.join(map(str, older))}): move {d / str(step)} away "
+            "to resume from the previous one")
+
+
+def _resume_state(d: Path, batch, body, ident: dict, fp: str, chunk_steps: int):
+    from lmnav.io import checkpoint as ckpt
+
+    step = ckpt.latest_step(d) if d.is_dir() else None
+    if step is None:
+        raise ckpt.CheckpointError(f"--resume: no checkpoint in {d} (nothing to resume; run without --resume "
+                                   "to start, with the same --checkpoint-dir)")
+    try:  # read the metadata first, to say what differs if the study does not match
+        with quiet_async_noise():
+            raw = ckpt._restore_meta(ckpt._dir(d), step, ckpt.FORMAT)
+    except ckpt.CheckpointError as e:
+        raise ckpt.CheckpointError(f"--resume: {_short(e)}{_older_hint(d, step)}") from e
+    if raw.get("fingerprint") != fp:
+        saved = (raw.get("user") or {}).get("study")
+        raise ckpt.CheckpointError(
+            f"--resume: the checkpoint in {d} belongs to a different study ({describe_difference(saved, ident)}); "
+            "resume with the same experiment, --set, --seeds, --seed, --physics and --condition, "
+            "or use another --checkpoint-dir")
+    user = raw.get("user") or {}
+    if int(user.get("chunk_steps", chunk_steps)) != int(chunk_steps):
+        raise ckpt.CheckpointError(
+            f"--resume: the checkpoint in {d} was written with --chunk-steps {user.get('chunk_steps')}, not "
+            f"{chunk_steps}; resume with the same chunk size (the lane-compaction schedule, and with it the "
+            "last bits of the results, depend on it)")
+    vinit = loop.make_batch(batch.static, body)[0]
+    target = jax.eval_shape(vinit, batch.keys, batch.params)
+    try:
+        with quiet_async_noise():
+            state, meta = ckpt.restore(d, target, step=step, expect_fingerprint=fp)
+    except ckpt.CheckpointError as e:
+        raise ckpt.CheckpointError(f"--resume: {_short(e)}{_older_hint(d, step)}") from e
+    return state, meta
 
 
 def run_with_checkpoints(cfg: Config, seeds=None, seed=0, physics="kinematic", chunk_steps=100_000,
                          progress=None, conditions=None, checkpoint_dir: Optional[Path] = None,
                          resume=False, keep=3, should_stop: Callable[[], bool] = lambda: False,
-                         body=None) -> StudyResult:
+                         body=None, stop_after_chunks: Optional[int] = None) -> StudyResult:
     """run_study plus orbax checkpoints of the whole batched state after every chunk.
 
-    With ``resume`` the newest checkpoint in ``checkpoint_dir`` is restored (refused if it was
-    written for a different config / seeds / physics, or if it is corrupt) and the run continues;
-    the per-seed results equal those of an uninterrupted run.
+    ``progress(summary)`` is called after every chunk (the keys of ``experiment.progress_summary``
+    plus ``elapsed_s`` counted over every session of a resumed run, and ``diverged``).
+    ``should_stop()`` (e.g. a SIGINT flag) or ``stop_after_chunks`` (chunks of this call) end the
+    run after the current chunk, once it is saved; ``res.extra['stopped_early']`` is then True
+    (never when every lane has finished anyway).
+
+    Without ``resume`` the checkpoint directory must hold no checkpoint (refused: it would mix
+    two runs). With ``resume`` the newest checkpoint is restored and the run continues; refused
+    (:class:`~lmnav.io.checkpoint.CheckpointError`) when there is none, when it was written for a
+    different config / seeds / base seed / physics / conditions or chunk size, or when it is
+    truncated or corrupt. The per-lane results equal those of an uninterrupted run bit for bit.
     """
-    state, on_chunk, start_chunk = None, None, 0
-    if checkpoint_dir is not None:
-        from lmnav.io import checkpoint as ckpt
+    from lmnav.io import checkpoint as ckpt
 
-        fp = ckpt.config_fingerprint(fingerprint_payload(cfg, seeds, seed, physics, conditions))
-        batch = experiment.prepare(cfg, seeds, seed, conditions)
-        if body is None and physics != "kinematic":
-            from lmnav.envs.physics import make_body
+    if resume and checkpoint_dir is None:
+        raise ValueError("resume needs a checkpoint_dir")
+    if keep is not None and int(keep) < 1:
+        raise ValueError(f"keep must be >= 1, got {keep}")
+    batch = experiment.prepare(cfg, seeds, seed, conditions)
+    if body is None and physics != "kinematic":
+        from lmnav.envs.physics import make_body
 
-            body = make_body(batch.static, physics)
+        body = make_body(batch.static, physics)
+    ident = study_identity(cfg, seeds, seed, physics, batch.condition_names)
+    fp = ckpt.config_fingerprint(ident)
+    state, start_chunk, offset, resumed_from, widths = None, 0, 0.0, None, []
+    d = Path(checkpoint_dir) if checkpoint_dir is not None else None
+    if d is not None:
+        if d.exists() and not d.is_dir():
+            raise ckpt.CheckpointError(f"--checkpoint-dir {d}: exists and is not a directory")
         if resume:
-            vinit = loop.make_batch(batch.static, body)[0]
-            target = jax.eval_shape(vinit, batch.keys, batch.params)
-            state, meta = ckpt.restore(checkpoint_dir, target, expect_fingerprint=fp)
-            start_chunk = int(meta.get("chunk", 0)) + 1
-        counter = {"chunk": start_chunk}
+            state, meta = _resume_state(d, batch, body, ident, fp, chunk_steps)
+            start_chunk = int(meta.get("chunk", meta["step"])) + 1
+            offset = float(meta.get("elapsed_s") or 0.0)
+            resumed_from = int(meta["step"])
+            widths = [int(w) for w in meta.get("widths") or []]
+        else:
+            steps = ckpt.all_steps(d)
+            if steps:
+                raise ckpt.CheckpointError(
+                    f"--checkpoint-dir {d} already holds checkpoints (chunks {steps[0]}..{steps[-1]}); add --resume "
+                    "to continue that run, or give an empty directory")
 
-        def on_chunk(s):
-            ckpt.save(checkpoint_dir, counter["chunk"], s, {"chunk": counter["chunk"], "experiment": cfg.name},
+    static = batch.static
+    last: dict = {}
+    counter = {"chunk": start_chunk, "session": 0}
+
+    def grab(summ):
+        last.clear()
+        last.update(summ)
+
+    def on_chunk(full):
+        counter["session"] += 1
+        done = np.asarray(loop.is_done(static, full))
+        summ = dict(last)
+        summ["elapsed_s"] = offset + float(summ.get("elapsed_s", 0.0))
+        summ["diverged"] = int(np.asarray(full.task.diverged).sum())
+        widths.append(int(summ.get("width", 0)))
+        if progress is not None:
+            progress(summ)
+        if d is not None:
+            ckpt.save(d, counter["chunk"], full,
+                      {"chunk": counter["chunk"], "experiment": cfg.name, "chunk_steps": int(chunk_steps),
+                       "elapsed_s": summ["elapsed_s"], "finished": bool(done.all()), "lanes_done": int(done.sum()),
+                       "width": widths[-1], "widths": widths, "study": ident},
                       keep=keep, fingerprint=fp)
-            counter["chunk"] += 1
-            return should_stop()
-    else:
-        def on_chunk(s):
-            return should_stop()
+        counter["chunk"] += 1
+        if done.all():
+            return False
+        return bool(should_stop()) or (stop_after_chunks is not None and counter["session"] >= stop_after_chunks)
 
-    return experiment.run_study(cfg, seeds=seeds, seed=seed, physics=physics, chunk_steps=chunk_steps,
-                                progress=progress, state=state, on_chunk=on_chunk, conditions=conditions,
-                                body=body)
+    res = experiment.run_study(cfg, seeds=seeds, seed=seed, physics=physics, chunk_steps=chunk_steps,
+                               progress=grab, state=state, on_chunk=on_chunk, conditions=conditions, body=body)
+    finalize(res)
+    res.extra.update(chunk_steps=int(chunk_steps), widths=list(widths), chunks=counter["chunk"],
+                     chunks_this_session=counter["session"], resumed_from_chunk=resumed_from,
+                     elapsed_total_s=offset + res.wall_s, fingerprint=fp,
+                     identity=ident, checkpoint_dir=str(d) if d is not None else None)
+    return res
+
+
+def finalize(res: StudyResult) -> StudyResult:
+    """Lanes with non-finite final weights / ICO weight count as diverged (never as converged);
+    keeps ``centre0`` of every lane (needed to replay the policies)."""
+    full = res.extra.get("state")
+    if full is not None:
+        res.extra["centre0"] = np.asarray(full.agent.centre0)
+    w = np.asarray(res.weights)
+    nonfinite = ~np.isfinite(w.reshape(w.shape[0], -1)).all(axis=1) | ~np.isfinite(np.asarray(res.w1))
+    res.extra["diverged_by_loop"] = np.asarray(res.diverged).copy()
+    res.diverged = np.asarray(res.diverged) | nonfinite
+    res.converged = np.asarray(res.converged) & ~res.diverged
+    res.trials = [None if dv else t for t, dv in zip(res.trials, res.diverged)]
+    return res
+
+
+# --------------------------------------------------------------------------------------------
+# Summaries and report
+# --------------------------------------------------------------------------------------------
+
+
+def _finite_stat(fn, values):
+    v = np.asarray(values, dtype=float)
+    v = v[np.isfinite(v)]
+    return float(fn(v)) if v.size else None
 
 
 def condition_summaries(res: StudyResult) -> dict:
@@ -75,9 +350,13 @@ def condition_summaries(res: StudyResult) -> dict:
         tr = [res.trials[i] for i in lanes]
         s = summarize(tr)
         s["trials"] = tr
-        s["diverged"] = int(res.diverged[lanes].sum())
-        s["w1_mean"] = float(np.mean(res.w1[lanes]))
-        s["actor_absmax_median"] = float(np.median(np.abs(res.weights[lanes, 1]).max(-1)))
+        div = [res.seeds[i] for i in lanes if res.diverged[i]]
+        s["diverged"] = len(div)
+        s["diverged_seeds"] = div
+        s["capped_seeds"] = [res.seeds[i] for i in lanes if res.trials[i] is None and not res.diverged[i]]
+        ok = [i for i in lanes if not res.diverged[i]]
+        s["w1_mean"] = _finite_stat(np.mean, res.w1[ok]) if ok else None
+        s["actor_absmax_median"] = (_finite_stat(np.median, np.abs(res.weights[ok, 1]).max(-1)) if ok else None)
         out[c] = s
     return out
 
@@ -87,12 +366,17 @@ def speedup(summ: dict) -> Optional[float]:
     return float(b / a) if a and b else None
 
 
+def _seed_list(seeds) -> str:
+    return ", ".join(str(s) for s in seeds[:20]) + (f", ... ({len(seeds)} in all)" if len(seeds) > 20 else "")
+
+
 def report(cfg: Config, res: StudyResult) -> str:
     from lmnav.io.results import format_table
 
     summ = condition_summaries(res)
+    drop = ("trials", "diverged_seeds", "capped_seeds")
     text = [f"{cfg.name} ({res.physics}): {len(res.trials)} runs in one batched call on {res.device}",
-            format_table({k: {kk: vv for kk, vv in v.items() if kk != 'trials'} for k, v in summ.items()},
+            format_table({k: {kk: vv for kk, vv in v.items() if kk not in drop} for k, v in summ.items()},
                          cfg.paper, cfg.authors)]
     sp = speedup(summ)
     if sp is not None:
@@ -100,94 +384,219 @@ def report(cfg: Config, res: StudyResult) -> str:
         ref = (pa["without_ico"].mean / pa["with_ico"].mean) if "with_ico" in pa and "without_ico" in pa else None
         text.append(f"speed-up without/with ICO: {sp:.2f}" + (f" (paper {ref:.2f})" if ref else ""))
     for c, s in summ.items():
-        text.append(f"{c}: diverged {s['diverged']}, mean final w1 {s['w1_mean']:.3f}, "
-                    f"median max|w_A| {s['actor_absmax_median']:.3f}")
-    text.append(f"wall {res.wall_s:.1f} s (run) + {res.compile_s:.1f} s (compile), "
-                f"max control steps per lane {int(res.total_steps.max()):,}")
+        w1 = "-" if s["w1_mean"] is None else f"{s['w1_mean']:.3f}"
+        am = "-" if s["actor_absmax_median"] is None else f"{s['actor_absmax_median']:.3f}"
+        text.append(f"{c}: converged {s['converged']}/{s['n']}, hit the epoch cap {len(s['capped_seeds'])}, "
+                    f"diverged {s['diverged']}; mean final w1 {w1}, median max|w_A| {am}")
+        if s["diverged_seeds"]:
+            text.append(f"  DIVERGED (non-finite weights; stopped, not counted as converged): seeds "
+                        f"{_seed_list(s['diverged_seeds'])}")
+    wall = f"wall {res.wall_s:.1f} s (run) + {res.compile_s:.1f} s (compile)"
+    if res.extra.get("resumed_from_chunk") is not None:
+        wall += (f"; resumed after chunk {res.extra['resumed_from_chunk']}, "
+                 f"{res.extra.get('elapsed_total_s', res.wall_s):.1f} s run time over all sessions")
+    text.append(f"{wall}, max control steps per lane {int(res.total_steps.max()):,}")
     return "\n".join(text)
 
 
 def stats_payload(cfg: Config, res: StudyResult) -> dict:
     summ = condition_summaries(res)
-    return {
+    keys = ("n", "converged", "trials", "mean", "sd", "median", "min", "max", "diverged", "diverged_seeds",
+            "capped_seeds", "w1_mean")
+    out = {
         "experiment": cfg.name, "physics": res.physics, "seeds": len(res.lanes_of(res.condition_names[0])),
-        "wall_s": res.wall_s, "compile_s": res.compile_s, "device": res.device,
-        "conditions": {c: {k: s[k] for k in ("n", "converged", "trials", "mean", "sd", "median", "min", "max",
-                                             "diverged", "w1_mean")} for c, s in summ.items()},
+        "seed": res.extra.get("seed", 0), "wall_s": res.wall_s, "compile_s": res.compile_s, "device": res.device,
+        "conditions": {c: {k: s[k] for k in keys} for c, s in summ.items()},
         "speedup": speedup(summ),
         "paper": {k: dataclasses.asdict(v) for k, v in cfg.paper},
         "authors": {k: dataclasses.asdict(v) for k, v in cfg.authors},
     }
+    for k in ("chunk_steps", "chunks", "resumed_from_chunk", "elapsed_total_s", "fingerprint", "trace"):
+        if k in res.extra:
+            out[k] = res.extra[k]
+    return out
 
 
-def trace_lane(cfg: Config, res: StudyResult, lane: int, body=None):
-    """Re-run one lane alone (same key, same params) recording the actor weights after every trial."""
-    batch = experiment.prepare(cfg, len(res.lanes_of(res.condition_names[0])), res.extra.get("seed", 0),
-                               res.condition_names)
-    p = jax.tree_util.tree_map(lambda a: a[lane], batch.params)
-    run = jax.jit(loop.make_run(batch.static, body, record_weights=True))
-    s = run(batch.keys[lane], p)
-    n = int(s.task.epoch) - batch.static.first_epoch
-    return batch, s, n
+def trials_csv_text(res: StudyResult) -> str:
+    """trials.csv: seed, condition, trials (empty unless converged), converged, diverged, status, epochs."""
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(("seed", "condition", "trials", "converged", "diverged", "status", "epochs"))
+    for i, (sd, c, t) in enumerate(zip(res.seeds, res.conditions, res.trials)):
+        dv = bool(res.diverged[i])
+        status = "diverged" if dv else ("converged" if t is not None else "epoch_cap")
+        w.writerow([sd, c, "" if t is None else int(t), int(t is not None), int(dv), status, int(res.epochs[i])])
+    return buf.getvalue()
 
 
-def write_outputs(cfg: Config, res: StudyResult, out: Path, figures: bool = True) -> list[Path]:
+# --------------------------------------------------------------------------------------------
+# Output files
+# --------------------------------------------------------------------------------------------
+
+
+def policies_meta(cfg: Config, res: StudyResult) -> dict:
+    c0 = res.extra.get("centre0")
+    if c0 is None:
+        raise ValueError("policies_meta: the result has no centre0 (run it with run_with_checkpoints)")
+    return {"format": POLICIES_FORMAT, "experiment": cfg.name, "config": config_to_dict(cfg),
+            "physics": res.physics, "seed": int(res.extra.get("seed", 0)),
+            "seeds_per_condition": len(res.lanes_of(res.condition_names[0])),
+            "condition_names": list(res.condition_names), "conditions": list(res.conditions),
+            "seeds": [int(s) for s in res.seeds], "trials": res.trials,
+            "converged": [bool(x) for x in res.converged], "diverged": [bool(x) for x in res.diverged],
+            "centre0": np.asarray(c0, np.float32).tolist(), "fingerprint": res.extra.get("fingerprint", "")}
+
+
+def write_outputs(cfg: Config, res: StudyResult, out: Path, figures: bool = True, body=None,
+                  log: Optional[Callable[[str], None]] = None) -> list[Path]:
+    """stats.json, trials.csv, policies/ (weights + centre0 of every lane), and the figures.
+
+    Every file is written atomically (temporary file + rename; orbax commits its directories
+    the same way). stats.json is written first and rewritten with the trace check after the
+    figures.
+    """
+    from lmnav.io import checkpoint as ckpt
     from lmnav.io import results as rio
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     files = [rio.write_stats(out, stats_payload(cfg, res))]
-    rows = [{"seed": sd, "condition": c, "trials": t} for sd, c, t in zip(res.seeds, res.conditions, res.trials)]
-    files.append(rio.write_trials_csv(out, rows))
-    from lmnav.io import checkpoint as ckpt
-
-    files.append(ckpt.save_policies(out / "policies", res.weights,
-                                    {"experiment": cfg.name, "conditions": res.conditions, "seeds": res.seeds,
-                                     "trials": res.trials}))
+    files.append(rio.atomic_write_text(out / rio.TRIALS_FILE, trials_csv_text(res)))
+    files.append(ckpt.save_policies(out / "policies", res.weights, policies_meta(cfg, res)))
     if figures:
-        files.extend(write_figures(cfg, res, out))
+        files.extend(write_figures(cfg, res, out, body=body, log=log))
+        rio.write_stats(out, stats_payload(cfg, res))
     return files
 
 
-def write_figures(cfg: Config, res: StudyResult, out: Path) -> list[Path]:
+def pick_trace_lane(res: StudyResult) -> Optional[int]:
+    """The lane whose weights are traced: the first converged lane of the first condition (with_ico
+    in Exp. 1), else the first converged lane, else the first lane that did not diverge."""
+    order = [i for c in res.condition_names for i in res.lanes_of(c)]
+    for pred in (lambda i: res.conditions[i] == res.condition_names[0] and res.trials[i] is not None,
+                 lambda i: res.trials[i] is not None, lambda i: not res.diverged[i]):
+        for i in order:
+            if pred(i):
+                return i
+    return None
+
+
+def trace_lane(cfg: Config, res: StudyResult, lane: int, body=None):
+    """Re-run one lane (same key, same params) recording the actor weights after every trial.
+
+    Returns (batch, final single-lane state, trials run, exact). The main run records no weight
+    history (it would cost a (trials, units) buffer per lane); this re-run does, at the cost of
+    about one lane run.
+
+    Bitwise replay: XLA compiles a batch of width 1 differently from a wider one (on CPU a lane's
+    arithmetic is bitwise the same at every width >= 2, but not at width 1), and the main run
+    narrows its batch to 1 once a single lane is left. So the lane is re-run as two copies
+    (batched arithmetic) for as many chunks as the main run ran at width >= 2, then alone at
+    width 1, following the width schedule of the main run (``res.extra['widths']``, kept across
+    resumes in the checkpoints). ``exact`` says whether that schedule was known; without it the
+    lane runs alone from the start and may differ from the batched result in the last bits (and
+    after many trials in its trial count).
+    """
+    batch = experiment.prepare(cfg, len(res.lanes_of(res.condition_names[0])), res.extra.get("seed", 0),
+                               res.condition_names)
+    if body is None and res.physics != "kinematic":
+        from lmnav.envs.physics import make_body
+
+        body = make_body(batch.static, res.physics)
+    static = batch.static
+    widths, chunk_steps = res.extra.get("widths"), res.extra.get("chunk_steps")
+    if not widths or not chunk_steps:
+        p = jax.tree_util.tree_map(lambda a: a[lane], batch.params)
+        s = jax.jit(loop.make_run(static, body, record_weights=True))(batch.keys[lane], p)
+        return batch, s, int(s.task.epoch) - static.first_epoch, False
+    vinit, chunk, _ = loop.make_batch(static, body, record_weights=True)
+    chunk = jax.jit(chunk)
+    take = lambda tree, idx: jax.tree_util.tree_map(lambda a: a[np.asarray(idx)], tree)  # noqa: E731
+    two = [lane, lane]
+    s, p = jax.jit(vinit)(batch.keys[np.asarray(two)], take(batch.params, two)), take(batch.params, two)
+    k = jax.numpy.asarray(chunk_steps, jax.numpy.int32)
+    sched = list(widths)
+    while not bool(np.asarray(loop.is_done(static, s)).all()):
+        w = sched.pop(0) if sched else (1 if int(s.task.epoch.shape[0]) == 1 else 2)
+        if w == 1 and int(s.task.epoch.shape[0]) == 2:
+            s, p = take(s, [0]), take(p, [0])
+        s = chunk(s, p, k)
+    s = jax.tree_util.tree_map(lambda a: a[0], s)
+    return batch, s, int(s.task.epoch) - static.first_epoch, True
+
+
+def path_csv_text(roll: dict) -> str:
+    buf = io.StringIO()
+    wr = csv.writer(buf, lineterminator="\n")
+    wr.writerow(PATH_COLUMNS)
+    for i, (pose, u, sd) in enumerate(zip(roll["pose"], roll["u"], roll["sd"])):
+        wr.writerow([i, f"{pose[0]:.6f}", f"{pose[1]:.6f}", f"{pose[2]:.6f}", f"{u:.6f}", int(sd)])
+    return buf.getvalue()
+
+
+def write_figures(cfg: Config, res: StudyResult, out: Path, body=None,
+                  log: Optional[Callable[[str], None]] = None) -> list[Path]:
+    """The paper's figures: a histogram of trials to convergence per condition (paper mean +- sd
+    marked), the with/without-ICO bars (several conditions), and for one lane (see
+    :func:`pick_trace_lane`) the actor weight traces, the ICO weight trace, and the greedy path
+    of its final policy (+ greedy_path.csv)."""
     from lmnav.io import plots
+    from lmnav.io.results import atomic_write_text
     from lmnav.rollout import greedy_rollout
 
+    out = Path(out)
+    log = log or (lambda m: None)
     files = []
     summ = condition_summaries(res)
     for c in res.condition_names:
         pv = dict(cfg.paper).get(c)
-        files.append(plots.plot_histogram(summ[c]["trials"], out / f"hist_{c}.png",
+        files.append(plots.plot_histogram(summ[c]["trials"], out / f"hist_{safe_name(c)}.png",
                                           paper_mean=pv.mean if pv else None, paper_sd=pv.sd if pv else None,
                                           title=f"{cfg.name} {c}: trials to convergence"))
     if len(res.condition_names) > 1:
-        files.append(plots.plot_condition_bars({c: summ[c]["mean"] or 0.0 for c in res.condition_names},
-                                               {c: summ[c]["sd"] or 0.0 for c in res.condition_names},
-                                               {k: v.mean for k, v in cfg.paper}, out / "conditions.png"))
-    conv = [i for i in range(len(res.trials)) if res.trials[i] is not None]
-    if conv:
-        lane = conv[0]
-        batch, s, n = trace_lane(cfg, res, lane)
-        p = jax.tree_util.tree_map(lambda a: a[lane], batch.params)
-        roll = greedy_rollout(batch.static, np.asarray(s.agent.w), np.asarray(s.agent.centre0), p,
-                              jax.random.PRNGKey(12345))
-        tag = f"{res.conditions[lane]} seed {res.seeds[lane]}"
-        files.append(plots.plot_arena(cfg, roll["pose"][:, :2], out / "arena_greedy.png",
-                                      title=f"{cfg.name}: greedy path of {tag} "
-                                            f"(reached {roll['reached']}/{batch.static.n_phases})"))
-        files.append(plots.plot_weight_traces(np.asarray(s.hist.wa[:n]), out / "actor_weights.png",
-                                              title=f"{cfg.name}: actor weights, {tag}"))
-        files.append(plots.plot_ico_trace(np.asarray(s.hist.w1[:n]), out / "ico_weight.png",
-                                          title=f"{cfg.name}: ICO weight w1, {tag}"))
-        import csv
-        import io
-
-        buf = io.StringIO()
-        wr = csv.writer(buf)
-        wr.writerow(["step", "x", "y", "psi", "u", "sd"])
-        for i, (pose, u, sd) in enumerate(zip(roll["pose"], roll["u"], roll["sd"])):
-            wr.writerow([i, f"{pose[0]:.4f}", f"{pose[1]:.4f}", f"{pose[2]:.4f}", f"{u:.5f}", int(sd)])
-        from lmnav.io.results import atomic_write_text
-
-        files.append(atomic_write_text(out / "greedy_path.csv", buf.getvalue()))
+        files.append(plots.plot_condition_bars({c: summ[c]["mean"] for c in res.condition_names},
+                                               {c: summ[c]["sd"] for c in res.condition_names},
+                                               {k: v.mean for k, v in cfg.paper}, out / "conditions.png",
+                                               title=f"{cfg.name}: mean trials to convergence\n(converged: "
+                                                     + ", ".join(f"{c} {summ[c]['converged']}/{summ[c]['n']}"
+                                                                 for c in res.condition_names) + ")"))
+    lane = pick_trace_lane(res)
+    if lane is None:
+        log("figures: every lane diverged, no weight traces or greedy path")
+        res.extra["trace"] = None
+        return files
+    tag = f"{res.conditions[lane]} seed {res.seeds[lane]}"
+    log(f"figures: re-running {tag} to record its weights (the main run does not record them)")
+    batch, s, n, exact = trace_lane(cfg, res, lane, body)
+    conv_t = bool(s.task.converged) and not bool(s.task.diverged)
+    wdiff = np.abs(np.asarray(s.agent.w, np.float64) - np.asarray(res.weights[lane], np.float64))
+    res.extra["trace"] = {
+        "lane": int(lane), "condition": res.conditions[lane], "seed": int(res.seeds[lane]),
+        "trials_batched": res.trials[lane], "trials_trace": int(s.task.trials) if conv_t else None,
+        "epochs_batched": int(res.epochs[lane]), "epochs_trace": int(n),
+        "max_abs_weight_diff": float(np.nanmax(wdiff)) if np.isfinite(wdiff).any() else None,
+        "schedule_replayed": exact,
+        "bitwise_equal": bool(np.array_equal(np.asarray(s.agent.w), np.asarray(res.weights[lane]), equal_nan=True)),
+    }
+    tr = res.extra["trace"]
+    if not tr["bitwise_equal"]:
+        log(f"figures: warning: the re-run of {tag} is not bitwise the batched run (max weight difference "
+            f"{tr['max_abs_weight_diff']}; {n} trials vs {tr['epochs_batched']}): the traces show the re-run")
+    files.append(plots.plot_weight_traces(np.asarray(s.hist.wa[:n]), out / "actor_weights.png",
+                                          title=f"{cfg.name}: actor weights, {tag}"))
+    files.append(plots.plot_ico_trace(np.asarray(s.hist.w1[:n]), out / "ico_weight.png",
+                                      title=f"{cfg.name}: ICO weight w1, {tag}"))
+    p = jax.tree_util.tree_map(lambda a: a[lane], batch.params)
+    c0 = res.extra.get("centre0")
+    c0 = np.asarray(s.agent.centre0) if c0 is None else np.asarray(c0[lane])
+    roll = greedy_rollout(batch.static, np.asarray(res.weights[lane]), c0, p, jax.random.PRNGKey(ROLLOUT_KEY),
+                          body=body)
+    files.append(plots.plot_arena(cfg, roll["pose"][:, :2], out / "arena_greedy.png",
+                                  title=f"{cfg.name}: greedy path of {tag} "
+                                        f"(reached {roll['reached']}/{batch.static.n_phases})"))
+    files.append(atomic_write_text(out / "greedy_path.csv", path_csv_text(roll)))
     return files
+
+
+def stderr_log(msg: str) -> None:
+    print(msg, file=sys.stderr, flush=True)
