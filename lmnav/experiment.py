@@ -132,8 +132,13 @@ def progress_summary(s: loop.LoopState, static: Static) -> dict:
 
 
 def _bucket(n: int, full: int) -> int:
-    """Batch width for n running lanes: the next power of two (at most the full width)."""
-    w = 1
+    """Batch width for n running lanes: the next power of two, at least 2, at most the full width.
+
+    On XLA:CPU a lane's arithmetic is bit-identical at every batch width >= 2 but not at width 1
+    (the loop body is vectorised differently), so never narrowing below 2 keeps each seed's
+    result independent of the chunk size and of which seeds share its batch.
+    """
+    w = 2
     while w < n:
         w *= 2
     return min(w, full)

@@ -278,7 +278,8 @@ class _Kernel:
             sd=z, counter=z, phase_steps=z, stepnumber=z, final=jnp.zeros((), bool), above=jnp.zeros((), bool),
             reset_pending=jnp.zeros((), bool), epoch=new_epoch, explore_on=explore_on,
             converged=tk.converged | conv_now, trials=jnp.where(conv_now & ~tk.converged, new_epoch, tk.trials),
-            diverged=tk.diverged | ~jnp.all(jnp.isfinite(w)), trial_gated=z, trial_samples=z)
+            diverged=tk.diverged | ~jnp.all(jnp.isfinite(w)) | ~jnp.isfinite(ag.ico.w1) | ~jnp.isfinite(ag.v_prev),
+            trial_gated=z, trial_samples=z)
         new = LoopState(key=key, body=s.body, sensors=sensors_mod.reset_trial(s.sensors, self.reset_mask),
                         agent=agent, task=task, hist=h)
         new = _tree_where(rp, new, s)
