@@ -2,3 +2,30 @@ import os
 
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
 os.environ.setdefault("XLA_PYTHON_CLIENT_PREALLOCATE", "false")
+
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+# a tiny study for CLI tests: 2 seeds per condition, 6 trials, small chunks
+TINY = ["--seeds", "2", "--set", "learning.epoch_cap=6", "--chunk-steps", "3000"]
+
+
+@pytest.fixture(scope="module")
+def env(pytestconfig):
+    """Subprocess environment: CPU, and a persistent compilation cache under .pytest_cache (the
+    CLI runs compile the same chunk functions; the cache turns most compiles into loads)."""
+    e = dict(os.environ)
+    e.update(JAX_PLATFORMS="cpu", PYTHONPATH=str(ROOT), PYTHONUNBUFFERED="1",
+             JAX_COMPILATION_CACHE_DIR=str(pytestconfig.cache.mkdir("lmnav_jax_cache")),
+             JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS="0.5")
+    return e
+
+
+def run_module(env, module, *args, timeout=400):
+    """Run ``python -m module args`` from the repo root; returns the CompletedProcess."""
+    return subprocess.run([sys.executable, "-m", module, *map(str, args)], cwd=ROOT, env=env,
+                          capture_output=True, text=True, timeout=timeout)

@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import io
 import json
-import os
 import re
 import shlex
 import signal
@@ -20,29 +19,21 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from conftest import ROOT, TINY, run_module
+
 from experiments import stats
 from lmnav.io import checkpoint as ckpt
 from lmnav.io.progress import Progress, eta_seconds, format_duration
 from lmnav.io.results import read_trials_csv
 
-ROOT = Path(__file__).resolve().parents[1]
-TINY = ["--seeds", "2", "--set", "learning.epoch_cap=6", "--chunk-steps", "3000"]
 PROGRESS_RE = re.compile(r"^(exp\d): trials min/med/max \d+/\d+/\d+ \(cap \d+\) \| converged \d+/\d+, "
                          r"finished \d+/\d+, diverged \d+ \| [\d,]+ steps \| elapsed \d+:\d\d \| ETA (\?|\d+:\d\d)$")
 
 
-@pytest.fixture(scope="module")
-def env(pytestconfig):
-    e = dict(os.environ)
-    e.update(JAX_PLATFORMS="cpu", PYTHONPATH=str(ROOT), PYTHONUNBUFFERED="1",
-             JAX_COMPILATION_CACHE_DIR=str(pytestconfig.cache.mkdir("lmnav_jax_cache")),
-             JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS="0.5")
-    return e
 
 
 def cli(env, *args, timeout=400):
-    return subprocess.run([sys.executable, "-m", "experiments.stats", *map(str, args)], cwd=ROOT, env=env,
-                          capture_output=True, text=True, timeout=timeout)
+    return run_module(env, "experiments.stats", *args, timeout=timeout)
 
 
 # --------------------------------------------------------------------------------------------

@@ -7,15 +7,14 @@ the other replays and every error case in-process.
 
 from __future__ import annotations
 
-import os
 import shutil
-import subprocess
-import sys
 from pathlib import Path
 
 import jax
 import numpy as np
 import pytest
+
+from conftest import TINY, run_module
 from matplotlib.image import imread
 
 from experiments import replay
@@ -23,22 +22,12 @@ from lmnav import experiment, loop
 from lmnav.config import load_config
 from lmnav.io import checkpoint as ckpt
 
-ROOT = Path(__file__).resolve().parents[1]
-TINY = ["--seeds", "2", "--set", "learning.epoch_cap=6", "--chunk-steps", "3000"]
 
 
-@pytest.fixture(scope="module")
-def env(pytestconfig):
-    e = dict(os.environ)
-    e.update(JAX_PLATFORMS="cpu", PYTHONPATH=str(ROOT), PYTHONUNBUFFERED="1",
-             JAX_COMPILATION_CACHE_DIR=str(pytestconfig.cache.mkdir("lmnav_jax_cache")),
-             JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS="0.5")
-    return e
 
 
 def run(env, module, *args, timeout=400):
-    return subprocess.run([sys.executable, "-m", module, *map(str, args)], cwd=ROOT, env=env,
-                          capture_output=True, text=True, timeout=timeout)
+    return run_module(env, module, *args, timeout=timeout)
 
 
 @pytest.fixture(scope="module")

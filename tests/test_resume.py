@@ -11,13 +11,13 @@ import glob
 import json
 import os
 import shutil
-import subprocess
-import sys
 from pathlib import Path
 
 import jax
 import numpy as np
 import pytest
+
+from conftest import TINY, run_module
 from matplotlib.image import imread
 
 from experiments import stats
@@ -26,24 +26,12 @@ from lmnav.config import load_config
 from lmnav.io import checkpoint as ckpt
 from lmnav.study import quiet_async_noise
 
-ROOT = Path(__file__).resolve().parents[1]
-TINY = ["--seeds", "2", "--set", "learning.epoch_cap=6", "--chunk-steps", "3000"]
 
 
-@pytest.fixture(scope="module")
-def env(pytestconfig):
-    """Subprocess environment: CPU, and a persistent compilation cache under .pytest_cache (the
-    CLI runs compile the same chunk functions; the cache turns most compiles into loads)."""
-    e = dict(os.environ)
-    e.update(JAX_PLATFORMS="cpu", PYTHONPATH=str(ROOT), PYTHONUNBUFFERED="1",
-             JAX_COMPILATION_CACHE_DIR=str(pytestconfig.cache.mkdir("lmnav_jax_cache")),
-             JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS="0.5")
-    return e
 
 
 def cli(env, *args, timeout=400):
-    return subprocess.run([sys.executable, "-m", "experiments.stats", *map(str, args)], cwd=ROOT, env=env,
-                          capture_output=True, text=True, timeout=timeout)
+    return run_module(env, "experiments.stats", *args, timeout=timeout)
 
 
 @pytest.fixture(scope="module")
