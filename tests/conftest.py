@@ -29,3 +29,17 @@ def run_module(env, module, *args, timeout=400):
     """Run ``python -m module args`` from the repo root; returns the CompletedProcess."""
     return subprocess.run([sys.executable, "-m", module, *map(str, args)], cwd=ROOT, env=env,
                           capture_output=True, text=True, timeout=timeout)
+
+
+def nontrivial_png(path, min_colours: int = 8):
+    """Assert that a PNG is a real picture (size, pixel variance, several colours); returns it."""
+    import numpy as np
+    from matplotlib.image import imread
+
+    path = Path(path)
+    assert path.is_file() and path.stat().st_size > 5000, path
+    img = imread(str(path))[..., :3]
+    assert img.ndim == 3 and img.shape[0] > 200 and img.shape[1] > 200
+    assert float(img.std()) > 0.02, f"{path.name}: blank image"
+    assert len(np.unique(img.reshape(-1, 3), axis=0)) >= min_colours, f"{path.name}: too few colours"
+    return img

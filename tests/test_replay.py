@@ -8,14 +8,12 @@ the other replays and every error case in-process.
 from __future__ import annotations
 
 import shutil
-from pathlib import Path
 
 import jax
 import numpy as np
 import pytest
 
-from conftest import TINY, run_module
-from matplotlib.image import imread
+from conftest import TINY, nontrivial_png, run_module
 
 from experiments import replay
 from lmnav import experiment, loop
@@ -39,14 +37,6 @@ def exp2(tmp_path_factory, env):
     return base, r
 
 
-def _nontrivial_png(path: Path, min_colours: int = 8):
-    assert path.is_file() and path.stat().st_size > 5000, path
-    img = imread(str(path))[..., :3]
-    assert img.ndim == 3 and img.shape[0] > 200 and img.shape[1] > 200
-    assert float(img.std()) > 0.02, f"{path.name}: blank image"
-    assert len(np.unique(img.reshape(-1, 3), axis=0)) >= min_colours, f"{path.name}: too few colours"
-    return img
-
 
 # --------------------------------------------------------------------------------------------
 # Figures
@@ -57,7 +47,7 @@ def test_exp2_figures_and_progress(exp2):
     base, r = exp2
     out = base / "out"
     for name in ("hist_with_ico.png", "actor_weights.png", "ico_weight.png", "arena_greedy.png"):
-        _nontrivial_png(out / name)
+        nontrivial_png(out / name)
     assert not (out / "conditions.png").exists()  # one condition: no bar chart
     lines = [ln for ln in r.stderr.splitlines() if "trials min/med/max" in ln]
     assert lines and lines[-1].startswith("exp2: trials min/med/max 6/6/6 (cap 6)") and lines[-1].endswith("ETA 0:00")
@@ -93,7 +83,7 @@ def test_replay_cli_writes_figure_and_path(exp2, env):
     assert r.returncode == 0, r.stderr
     assert "exp2 with_ico seed 0" in r.stdout and "reached" in r.stdout
     png, csv = base / "out/replay/replay_with_ico_seed0.png", base / "out/replay/replay_with_ico_seed0.csv"
-    _nontrivial_png(png)
+    nontrivial_png(png)
     rows = csv.read_text().splitlines()
     assert rows[0] == "step,x,y,psi,u,sd" and len(rows) > 10
     x, y = map(float, rows[1].split(",")[1:3])
@@ -107,7 +97,7 @@ def test_replay_policies_subdir_other_seed_custom_out(exp2, tmp_path, capsys):
     rc = replay.main(["exp2", "--checkpoint", str(base / "out/policies"), "--seed", "1", "--condition", "with_ico",
                       "--out", str(tmp_path / "r"), "--max-steps", "300"])
     assert rc == 0, capsys.readouterr().err
-    _nontrivial_png(tmp_path / "r/replay_with_ico_seed1.png")
+    nontrivial_png(tmp_path / "r/replay_with_ico_seed1.png")
     rows = (tmp_path / "r/replay_with_ico_seed1.csv").read_text().splitlines()
     assert 2 <= len(rows) <= 301
 

@@ -17,8 +17,7 @@ import jax
 import numpy as np
 import pytest
 
-from conftest import TINY, run_module
-from matplotlib.image import imread
+from conftest import TINY, nontrivial_png, run_module
 
 from experiments import stats
 from lmnav import experiment, loop
@@ -49,14 +48,6 @@ def runs(tmp_path_factory, env):
     assert b2.returncode == 0, b2.stderr
     return dict(base=base, a=a, b1=b1, b2=b2)
 
-
-def _nontrivial_png(path: Path, min_colours: int = 8):
-    assert path.is_file() and path.stat().st_size > 5000, path
-    img = imread(str(path))[..., :3]
-    assert img.ndim == 3 and img.shape[0] > 200 and img.shape[1] > 200
-    assert float(img.std()) > 0.02, f"{path.name}: blank image"
-    assert len(np.unique(img.reshape(-1, 3), axis=0)) >= min_colours, f"{path.name}: too few colours"
-    return img
 
 
 def _target():
@@ -101,7 +92,7 @@ def test_exp1_figures(runs):
     out = runs["base"] / "a_out"
     for name in ("hist_with_ico.png", "hist_without_ico.png", "conditions.png", "actor_weights.png",
                  "ico_weight.png", "arena_greedy.png"):
-        _nontrivial_png(out / name)
+        nontrivial_png(out / name)
     st = json.loads((out / "stats.json").read_text())
     tr = st["trace"]
     # the traced lane: with_ico seed 0 (nothing converges at epoch cap 6: the first lane that did not diverge)
