@@ -6,7 +6,6 @@ parameters (every number a sweep may vary: a pytree of float32 scalars, vmappabl
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import jax.numpy as jnp
@@ -163,15 +162,10 @@ class Static:
         return len(self.lm_xy)
 
 
-# the (config key, reason) pairs that cannot be swept
-STATIC_KEYS_HINT = "grid sizes, ranges, phase timeout, reward steps, epoch cap, landmark and box geometry, switches"
-
-
 def static_from_config(cfg: Config) -> Static:
     a = cfg.arena
     names = [lm.name for lm in a.landmarks]
-    bases_from_robot = cfg.robot.kind
-    lay = ray_layout(bases_from_robot)
+    lay = ray_layout(cfg.robot.kind)
     grid = make_grid([i.range for i in cfg.inputs], [i.bases for i in cfg.inputs],
                      width=cfg.learning.rbf_width, threshold=cfg.learning.activation_threshold)
     body_h = 0.3 if cfg.robot.kind == "nimm" else 0.0
@@ -225,6 +219,3 @@ def static_from_config(cfg: Config) -> Static:
 def landmark_arrays(st: Static):
     return jnp.asarray(np.array(st.lm_xy), jnp.float32), jnp.asarray(np.array(st.lm_dz), jnp.float32)
 
-
-def start_heading(st: Static) -> float:
-    return math.radians(st.start[2])

@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import io
 import math
-import os
 from pathlib import Path
 from typing import Mapping, Optional, Sequence
 

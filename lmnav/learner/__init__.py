@@ -6,4 +6,6 @@ exploration the low-passed Gaussian Phi and the V-dependent amplitude (Eq. 7 / E
 ico         the ICO exploration unit (nearest landmark, lock, output, w1 learning)
 policy      Algorithm 1, the final output unit, with the experiments' clips
 """
-from lmnav.learner import actor, critic, exploration, ico, policy  # noqa: F401
+from lmnav.learner import actor, critic, exploration, ico, policy
+
+__all__ = ["actor", "critic", "exploration", "ico", "policy"]
