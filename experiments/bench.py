@@ -102,14 +102,20 @@ def _lanes_batch(cfg, lanes: int):
     return b.static, jax.tree_util.tree_map(take, b.params), b.keys[:lanes]
 
 
-def bench_batch(cfg, lanes: int, steps: int, repeats: int, warmup: int) -> dict:
+def _body(static, physics: str):
+    from lmnav.envs.physics import make_body
+
+    return make_body(static, physics)
+
+
+def bench_batch(cfg, lanes: int, steps: int, repeats: int, warmup: int, physics: str = "kinematic") -> dict:
     import jax
     import jax.numpy as jnp
 
     from lmnav import experiment, loop
 
     static, params, keys = _lanes_batch(cfg, lanes)
-    runner = experiment.Runner(static)
+    runner = experiment.Runner(static, _body(static, physics))
     t = time.perf_counter()
     s0 = jax.block_until_ready(runner.init(keys, params))
     init_s = time.perf_counter() - t
@@ -134,7 +140,8 @@ def bench_batch(cfg, lanes: int, steps: int, repeats: int, warmup: int) -> dict:
     return res
 
 
-def bench_loop(cfg, lanes: int, steps: int, batch_run_s: float | None, repeats: int) -> dict:
+def bench_loop(cfg, lanes: int, steps: int, batch_run_s: float | None, repeats: int,
+               physics: str = "kinematic") -> dict:
     """Baseline (a): the single-seed jitted chunk in a Python loop over the batch's seeds."""
     import jax
     import jax.numpy as jnp
@@ -142,7 +149,7 @@ def bench_loop(cfg, lanes: int, steps: int, batch_run_s: float | None, repeats: 
     from lmnav import loop
 
     static, params, keys = _lanes_batch(cfg, lanes)
-    body = loop.make_body(static)
+    body = _body(static, physics)
     init1 = jax.jit(lambda key, p: loop.init_state(static, body, key, p))
     chunk1 = jax.jit(loop.make_chunk(static, body))
     ps = [jax.tree_util.tree_map(lambda a, i=i: a[i], params) for i in range(lanes)]
@@ -190,13 +197,79 @@ def bench_numpy(cfg, steps: int) -> dict:
                 trial_starts=agent.epoch - static.first_epoch)
 
 
-def bench_stats(name: str, sets: list[str], seeds: int | None) -> dict:
+def bench_mjx_breakdown(cfg, lanes: int, steps: int, repeats: int) -> list[dict]:
+    """Where an MJX control step's time goes: the physics alone (substeps x mjx.step), the rays,
+    one mjx.step, and the physics with fewer solver iterations / contact slots. us per call of
+    ``lanes`` lanes, each timed over ``steps`` calls in one jitted fori_loop."""
+    import dataclasses
+
+    import jax
+    import jax.numpy as jnp
+
+    from lmnav.envs import physics as phys_mod
+
+    static, params, keys = _lanes_batch(cfg, lanes)
+    if static.kind == "nimm":
+        from lmnav.envs import mjx_nimm as mod
+
+        base, make = mod.NIMM_PHYSICS, mod.make_mjx_nimm_body
+    else:
+        from lmnav.envs import mjx_amos as mod
+
+        base, make = mod.DEFAULT_GEOMETRY, mod.make_mjx_amos_body
+    variants = [("default", {}), ("iterations=1", dict(iterations=1)), ("ls_iterations=2", dict(ls_iterations=2))]
+    if hasattr(base, "max_contact_points"):
+        variants.append(("max_contact_points=4", dict(max_contact_points=4)))
+    def timed(fn, state):
+        """us per call of fn: (state, acc) -> (state, acc), ``steps`` calls in one fori_loop."""
+        def loop(s0):
+            return jax.lax.fori_loop(0, steps, lambda _, c: fn(*c), (s0, jnp.zeros((), jnp.float32)))
+        f = jax.jit(loop)
+        t = time.perf_counter()
+        c = f.lower(state).compile()
+        comp = time.perf_counter() - t
+        jax.block_until_ready(c(state))
+        _, ts = _timed(lambda: jax.block_until_ready(c(state)), repeats)
+        return min(ts) / steps * 1e6, comp
+
+    out = []
+    for name, kw in variants:
+        body = make(static, dataclasses.replace(base, **kw)) if kw else phys_mod.make_body(static, "mjx")
+        s0 = jax.vmap(body.init)(keys)
+        rec = dict(variant=name, lanes=lanes, substeps=int(getattr(body, "n_substeps", None) or getattr(body, "control_interval", 1)))
+        vstep = jax.vmap(lambda s: body.step(s, 0.1, 1.0))
+        rec["physics_us"], rec["compile_s"] = timed(lambda s, acc: (vstep(s), acc), s0)
+        if name == "default":
+            data = s0.data if hasattr(s0, "data") else s0
+            rec["contact_slots"] = int(data.contact.dist.shape[-1]) if hasattr(data, "contact") else None
+            def rays(s, acc):  # the pose moves with acc, so XLA cannot hoist the casts out of the loop
+                d = s.data if hasattr(s, "data") else s
+                d = d.replace(qpos=d.qpos + 1e-12 * acc)
+                s = s.replace(data=d) if hasattr(s, "data") else d
+                return s, acc + jnp.sum(jax.vmap(body.ray_lengths)(s))
+
+            rec["rays_us"], _ = timed(rays, s0)
+            from mujoco import mjx
+
+            def one(s, acc):
+                if hasattr(s, "data"):
+                    return s.replace(data=jax.vmap(lambda d: mjx.step(body.model, d))(s.data)), acc
+                return jax.vmap(lambda d: mjx.step(body.model, d))(s), acc
+
+            rec["mjx_step_us"], _ = timed(one, s0)
+        out.append(rec)
+        print(f"  mjx {name}: {rec['physics_us']:.0f} us per physics control step at {lanes} lanes",
+              file=sys.stderr, flush=True)
+    return out
+
+
+def bench_stats(name: str, sets: list[str], seeds: int | None, physics: str = "kinematic") -> dict:
     from lmnav import experiment
     from lmnav.config import load_config
 
     cfg = load_config(name, sets)
     t = time.perf_counter()
-    res = experiment.run_study(cfg, seeds=seeds)
+    res = experiment.run_study(cfg, seeds=seeds, physics=physics)
     total = time.perf_counter() - t
     import numpy as np
 
@@ -233,7 +306,7 @@ def _fmt(x, nd=1):
 
 def print_table(out: dict):
     env = out["env"]
-    print(f"\n== {out['experiment']} on {env['device']} ({env['device_kind']}); CPU {env['cpu_model']} "
+    print(f"\n== {out['experiment']} ({out['args'].get('physics', 'kinematic')}) on {env['device']} ({env['device_kind']}); CPU {env['cpu_model']} "
           f"x{env['cpu_count']}; load {env.get('loadavg')}")
     hdr = ("lanes", "compile s", "us/step", "lane-steps/s", "x NumPy/lane", "HLO lines", "instr", "fusions",
            "flops/lane-step", "bytes/lane-step")
@@ -264,6 +337,13 @@ def print_table(out: dict):
         s = out["stats"]
         print(f"statistics call run_study ({s['lanes']} lanes): {s['total_s']:.1f} s total "
               f"(compile {s['compile_s']:.1f} s, run {s['wall_s']:.1f} s), {s['converged']} converged")
+    for r in out.get("mjx_breakdown", []):
+        extra = ""
+        if "mjx_step_us" in r:
+            extra = (f"; one mjx.step {r['mjx_step_us']:.0f} us, rays {r['rays_us']:.0f} us, "
+                     f"{r['contact_slots']} contact slots")
+        print(f"MJX physics, {r['variant']}: {r['physics_us']:.0f} us per control step ({r['substeps']} substeps) "
+              f"at {r['lanes']} lanes{extra}")
     print("(flops/bytes: XLA cost analysis of the compiled chunk, whose while body it counts once)")
 
 
@@ -284,6 +364,9 @@ def main(argv=None) -> int:
     ap.add_argument("--skip-loop", action="store_true", help="leave out baseline (a)")
     ap.add_argument("--skip-numpy", action="store_true", help="leave out baseline (b)")
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="config override (repeatable)")
+    ap.add_argument("--physics", default="kinematic", choices=("kinematic", "mjx"), help="physics backend")
+    ap.add_argument("--mjx-breakdown", type=int, default=None, metavar="LANES",
+                    help="with --physics mjx: time the physics step's parts and solver variants at LANES lanes")
     ap.add_argument("--json", default=None, metavar="OUT", help="write the results as JSON")
     args = ap.parse_args(argv)
 
@@ -304,11 +387,15 @@ def main(argv=None) -> int:
         cfg = _bench_cfg(args.experiment, sets, args.steps + args.warmup)
         out = dict(experiment=base.name, args=vars(args), env=_env(), batch=[])
         for n in lanes:
-            r = bench_batch(cfg, n, args.steps, args.repeats, args.warmup)
+            r = bench_batch(cfg, n, args.steps, args.repeats, args.warmup, args.physics)
             out["batch"].append(r)
             print(f"  lanes {n}: compile {r['compile_s']:.1f} s, {r['us_per_step']:.1f} us/step, "
                   f"{r['lane_steps_per_s']:.3g} lane-steps/s", file=sys.stderr, flush=True)
-        if not args.skip_numpy:
+        if args.mjx_breakdown:
+            if args.physics != "mjx":
+                fail("--mjx-breakdown needs --physics mjx")
+            out["mjx_breakdown"] = bench_mjx_breakdown(cfg, args.mjx_breakdown, args.steps, args.repeats)
+        if not args.skip_numpy and args.physics == "kinematic":
             out["numpy"] = bench_numpy(cfg, args.numpy_steps or min(args.steps, 2000))
             for r in out["batch"]:
                 r["speedup_vs_numpy_per_lane_step"] = out["numpy"]["us_per_step"] * r["lanes"] / r["us_per_step"]
@@ -317,12 +404,12 @@ def main(argv=None) -> int:
             ls = args.loop_steps or args.steps
             batch = next((r for r in out["batch"] if r["lanes"] == nl and r["steps"] == ls and not args.warmup), None)
             if batch is None:
-                batch = bench_batch(cfg, nl, ls, args.repeats, 0)
+                batch = bench_batch(cfg, nl, ls, args.repeats, 0, args.physics)
                 out["loop_batch"] = batch
-            out["loop"] = bench_loop(cfg, nl, ls, batch["run_s_best"], max(1, min(args.repeats, 2)))
+            out["loop"] = bench_loop(cfg, nl, ls, batch["run_s_best"], max(1, min(args.repeats, 2)), args.physics)
         if not args.skip_stats:
             print("  statistics call (run_study) ...", file=sys.stderr, flush=True)
-            out["stats"] = bench_stats(args.experiment, sets, args.seeds_stats)
+            out["stats"] = bench_stats(args.experiment, sets, args.seeds_stats, args.physics)
         print_table(out)
         if args.json:
             with open(args.json, "w") as f:

@@ -389,6 +389,38 @@ class _Kernel:
         return new, metrics
 
 
+def _advance(start, control, pending, running, s, p, max_steps):
+    """At most max_steps steps of ``(start where pending, then control)`` while ``running``.
+
+    Two nested loops run exactly that sequence of steps: the outer one does the trial-start half
+    of a step where a trial has just ended, the inner one runs plain control steps until some
+    trial ends. Keeping the conditional out of the inner loop lets XLA update the weight and
+    increment arrays in place; with the conditional in the loop body it copied both (2 x N
+    floats per lane) on every step.
+    """
+
+    def inner_cond(c):
+        st, i = c
+        return running(st) & (i < max_steps) & ~pending(st)
+
+    def inner_body(c):
+        return control(c[0], p)[0], c[1] + 1
+
+    def outer_cond(c):
+        return running(c[0]) & (c[1] < max_steps)
+
+    def outer_body(c):
+        st, i = c
+        st = jax.lax.cond(pending(st), start, lambda a, b: a, st, p)
+        st = control(st, p)[0]
+        return jax.lax.while_loop(inner_cond, inner_body, (st, i + 1))
+
+    return jax.lax.while_loop(outer_cond, outer_body, (s, jnp.asarray(0, I32)))[0]
+
+
+_NO_LIMIT = np.iinfo(np.int32).max
+
+
 def make_step(static: Static, body=None):
     """step(state, params) -> (state, metrics): one control step of Algorithm 2 (pure, jittable).
 
@@ -404,22 +436,24 @@ def make_step(static: Static, body=None):
     return step
 
 
+def _lane(tree):
+    return jax.tree_util.tree_map(lambda x: x[None], tree)
+
+
+def _unlane(tree):
+    return jax.tree_util.tree_map(lambda x: x[0], tree)
+
+
 def make_chunk(static: Static, body=None):
-    """chunk(state, params, max_steps) -> state: at most max_steps steps, stops when done."""
-    step = make_step(static, body)
+    """chunk(state, params, max_steps) -> state: at most max_steps steps, stops when done.
+
+    The single-seed program is the batched one with one lane, so a single run and the same seed
+    in a batch of one are bit-identical.
+    """
+    _, bchunk, _ = make_batch(static, body)
 
     def chunk(s: LoopState, p: Params, max_steps):
-        def cond(c):
-            st, i = c
-            return (~is_done(static, st)) & (i < max_steps)
-
-        def body_fn(c):
-            st, i = c
-            st, _ = step(st, p)
-            return st, i + 1
-
-        s, _ = jax.lax.while_loop(cond, body_fn, (s, jnp.asarray(0, I32)))
-        return s
+        return _unlane(bchunk(_lane(s), _lane(p), max_steps))
 
     return chunk
 
@@ -439,43 +473,28 @@ def make_batch(static: Static, body=None, record_weights: bool = False):
     k = _Kernel(static, body)
     vstart, vcontrol = jax.vmap(k.trial_start), jax.vmap(k.control)
 
-    def vstep(s, p):
-        s = jax.lax.cond(jnp.any(s.task.reset_pending), vstart, lambda a, b: a, s, p)
-        return vcontrol(s, p)
-
     vinit = jax.vmap(lambda k, p: init_state(static, body, k, p, record_weights))
 
     def running(s):
         return jnp.any(~is_done(static, s))
 
     def chunk(s, p, max_steps):
-        def cond(c):
-            return running(c[0]) & (c[1] < max_steps)
-
-        def body_fn(c):
-            return vstep(c[0], p)[0], c[1] + 1
-
-        return jax.lax.while_loop(cond, body_fn, (s, jnp.asarray(0, I32)))[0]
+        return _advance(vstart, vcontrol, lambda st: jnp.any(st.task.reset_pending), running, s, p, max_steps)
 
     def run(keys, p):
-        s = vinit(keys, p)
-        return jax.lax.while_loop(running, lambda st: vstep(st, p)[0], s)
+        return chunk(vinit(keys, p), p, jnp.asarray(_NO_LIMIT, I32))
 
     return vinit, chunk, run
 
 
 def make_run(static: Static, body=None, record_weights: bool = False):
-    """run(key, params) -> final LoopState: the whole learning run of one seed (jit/vmap-able)."""
-    body = body or make_body(static)
-    step = make_step(static, body)
+    """run(key, params) -> final LoopState: the whole learning run of one seed (jit/vmap-able).
+
+    A batch of one lane of :func:`make_batch` (bit-identical to that seed run in a batch of one).
+    """
+    _, _, brun = make_batch(static, body, record_weights)
 
     def run(key, p: Params):
-        s0 = init_state(static, body, key, p, record_weights)
-
-        def body_fn(st):
-            return step(st, p)[0]
-
-        return jax.lax.while_loop(lambda st: ~is_done(static, st), body_fn, s0)
+        return _unlane(brun(key[None], _lane(p)))
 
     return run
-

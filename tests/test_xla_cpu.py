@@ -1,0 +1,62 @@
+"""The unrolled CPU lowering of jax.random's Threefry hash gives the same numbers as JAX's own."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from lmnav import _xla_cpu
+
+
+def _draws():
+    key = jax.random.PRNGKey(1234)
+
+    @jax.jit
+    def f(k):
+        a, b = jax.random.split(k)
+        return (jax.random.uniform(a, (257,)), jax.random.normal(b, (3, 5)),
+                jax.vmap(lambda kk: jax.random.uniform(kk, (7,)))(jax.random.split(b, 60)))
+
+    return jax.device_get(f(key))
+
+
+def test_threefry_known_answer_vector():
+    # Random123 known-answer test for threefry2x32_20 (the vector JAX's own tests use)
+    from jax._src.random import threefry2x32 as tf
+
+    assert _xla_cpu.use_unrolled_threefry()
+    jax.clear_caches()
+    key = (np.uint32(0x13198A2E), np.uint32(0x03707344))
+    x = jax.jit(lambda c: tf.threefry_2x32(key, c))(jnp.asarray([0x243F6A88, 0x85A308D3], jnp.uint32))
+    np.testing.assert_array_equal(np.asarray(x), np.array([0xC4923A9C, 0x483DF7A0], np.uint32))
+
+
+def test_unrolled_equals_rolled_lowering():
+    try:
+        assert _xla_cpu.use_rolled_threefry()
+        jax.clear_caches()
+        rolled = _draws()
+        assert _xla_cpu.use_unrolled_threefry()
+        jax.clear_caches()
+        unrolled = _draws()
+    finally:
+        _xla_cpu.use_unrolled_threefry()
+        jax.clear_caches()
+    for r, u in zip(rolled, unrolled):
+        np.testing.assert_array_equal(r, u)
+
+
+def test_lowering_changes_the_compiled_program():
+    # guards against the rule silently not applying (the speed-up would vanish unnoticed)
+    def n_while(txt):
+        return txt.count(" while(")
+
+    f = lambda k: jax.random.uniform(k, (44,))  # noqa: E731
+    try:
+        _xla_cpu.use_rolled_threefry()
+        jax.clear_caches()
+        rolled = jax.jit(f).lower(jax.random.PRNGKey(0)).compile().as_text()
+    finally:
+        _xla_cpu.use_unrolled_threefry()
+        jax.clear_caches()
+    unrolled = jax.jit(f).lower(jax.random.PRNGKey(0)).compile().as_text()
+    assert n_while(rolled) >= 1 and n_while(unrolled) == 0
