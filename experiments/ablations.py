@@ -1,6 +1,8 @@
 """Ablations and the paper-vs-code variants of one experiment, every variant x seeds.
 
     python -m experiments.ablations exp1|exp2|exp3 [--seeds N] [--out DIR] [--only NAME ...]
+                                    [--seed-range A:B]
+    python -m experiments.ablations exp1 --merge DIR [DIR ...] --out DIR
 
 Variants (each a set of config overrides; see docs/fidelity.md):
   code            the default config (the authors' code as the spec describes it)
@@ -11,9 +13,15 @@ Variants (each a set of config overrides; see docs/fidelity.md):
   no_threshold    no 0.01 activation threshold (dense RBF evaluation)
   batch / online  the frozen batch update vs per-sample updates
 
-Variants that only change traced values share one batched call with the default; a variant that
-changes a static setting (the grid, the exploration form, the threshold) is its own batched
-call. Writes ablations.md, ablations.csv and ablations.png with --out.
+Variants whose static settings are equal (they change only traced values, e.g. ``no_ico``) run
+as one batch; a variant that changes a static setting (the grid, the exploration form, the update
+mode, the threshold) is its own batched call. A variant identical to the default is left out
+and named in the table (e.g. ``online`` in Exp. 1, whose default update is online).
+
+With --out it writes ablations.md, ablations.csv, ablations.png and ablations_lanes.csv (one row
+per variant x seed). ``--seed-range A:B`` runs seeds A..B-1 only (the same keys as in the full
+run), so a study can be spread over processes or machines; ``--merge`` combines their
+ablations_lanes.csv files into the table.
 """
 
 from __future__ import annotations
@@ -65,8 +73,11 @@ def build_parser():
     ap.add_argument("experiment")
     ap.add_argument("--seeds", type=int, default=None, help="seeds per variant (default: the config's)")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--seed-range", default=None, metavar="A:B", help="run seeds A..B-1 only")
     ap.add_argument("--out", type=Path, default=None)
     ap.add_argument("--only", action="append", default=None, help="run only these variants (repeatable)")
+    ap.add_argument("--merge", nargs="+", type=Path, default=None, metavar="DIR",
+                    help="combine the ablations_lanes.csv of these output folders (no runs)")
     ap.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE")
     ap.add_argument("--chunk-steps", type=int, default=100_000)
     ap.add_argument("--quiet", action="store_true")
@@ -78,37 +89,129 @@ def main(argv=None) -> int:
     return run_guarded(lambda: _main(args))
 
 
-def _main(args) -> int:
-    import numpy as np
+LANE_FIELDS = ("variant", "seed", "trials", "converged", "diverged", "w1", "wa_absmax", "epochs", "total_steps")
 
+
+def _seed_range(args, default_seeds):
+    if args.seed_range is None:
+        return 0, args.seeds or default_seeds
+    try:
+        a, b = (int(x) for x in args.seed_range.split(":"))
+    except ValueError:
+        fail(f"--seed-range {args.seed_range!r}: expected A:B with integers A < B")
+    if a < 0 or b <= a:
+        fail(f"--seed-range {args.seed_range!r}: expected 0 <= A < B")
+    if args.seeds is not None:
+        fail("--seed-range and --seeds exclude each other")
+    return a, b - a
+
+
+def _main(args) -> int:
     from lmnav.config import load_config
-    from lmnav.experiment import run_study
-    from lmnav.io.progress import Progress
-    from lmnav.io.results import atomic_write_text, summarize
 
     if args.seeds is not None and args.seeds < 1:
         fail("--seeds: must be >= 1")
     base = load_config(args.experiment, parse_sets(args.sets))
+    cond = base.conditions[0][0]
+    if args.merge:
+        if args.out is None:
+            fail("--merge needs --out")
+        lanes, skipped = _read_lanes(args.merge)
+        return _write(args, base.name, cond, _rows(lanes), skipped, lanes)
     allv = variants_for(base)
     names = args.only or list(allv)
     unknown = [n for n in names if n not in allv]
     if unknown:
         fail(f"--only: unknown variant(s) {unknown} (have: {', '.join(allv)})")
-    cond = base.conditions[0][0]
+    first, nseeds = _seed_range(args, base.seeds)
     cfgs = {n: variant_config(base, allv[n], cond) for n in names}  # validates every variant first
-    rows = []
-    for n in names:
-        c = cfgs[n]
-        prog = Progress(c.learning.epoch_cap, quiet=args.quiet, label=f"{n}: ")
-        res = run_study(c, seeds=args.seeds, seed=args.seed, chunk_steps=args.chunk_steps, progress=prog)
+    lanes, skipped = _run_variants(args, cfgs, first, nseeds)
+    return _write(args, base.name, cond, _rows(lanes), skipped, lanes)
+
+
+def _run_variants(args, cfgs, first, nseeds):
+    """Run the variants (grouped by static settings) and return per-lane records."""
+    import numpy as np
+
+    from lmnav.config import config_to_dict
+    from lmnav.experiment import concat_batches, prepare, run_study
+    from lmnav.io.progress import Progress
+    from lmnav.params import static_from_config
+
+    default = config_to_dict(cfgs["code"]) if "code" in cfgs else None
+    skipped = {n: "code" for n in cfgs if n != "code" and default is not None and config_to_dict(cfgs[n]) == default}
+    groups: dict = {}
+    for n, c in cfgs.items():
+        if n not in skipped:
+            groups.setdefault(static_from_config(c), []).append(n)
+    lanes = []
+    for members in groups.values():
+        parts = []
+        for n in members:
+            b = prepare(cfgs[n], seeds=nseeds, seed=args.seed, first_seed=first)
+            parts.append(b.__class__(b.static, b.params, b.keys, [n] * len(b.conditions), b.seeds, [n]))
+        batch = concat_batches(parts)
+        c0 = cfgs[members[0]]
+        prog = Progress(c0.learning.epoch_cap, quiet=args.quiet, label=f"{'+'.join(members)}: ")
+        res = run_study(c0, chunk_steps=args.chunk_steps, progress=prog, batch=batch)
         prog.close()
-        s = summarize(res.trials)
+        wa = np.abs(res.weights[:, 1]).max(-1)
+        for i, n in enumerate(res.conditions):
+            lanes.append(dict(variant=n, seed=res.seeds[i], trials=res.trials[i], converged=bool(res.converged[i]),
+                              diverged=bool(res.diverged[i]), w1=float(res.w1[i]), wa_absmax=float(wa[i]),
+                              epochs=int(res.epochs[i]), total_steps=int(res.total_steps[i])))
+        print(f"{'+'.join(members)}: {len(res.trials)} lanes, wall {res.wall_s:.1f} s, "
+              f"compile {res.compile_s:.1f} s on {res.device}", flush=True)
+    order = {n: i for i, n in enumerate(cfgs)}
+    lanes.sort(key=lambda r: (order[r["variant"]], r["seed"]))
+    return lanes, skipped
+
+
+def _rows(lanes):
+    import numpy as np
+
+    from lmnav.io.results import summarize
+
+    rows = []
+    for n in dict.fromkeys(r["variant"] for r in lanes):
+        ls = [r for r in lanes if r["variant"] == n]
+        s = summarize([r["trials"] for r in ls])
         rows.append(dict(variant=n, n=s["n"], converged_fraction=s["converged"] / s["n"], mean=s["mean"],
-                         sd=s["sd"], median=s["median"], w1_mean=float(np.mean(res.w1)),
-                         wa_absmax_median=float(np.median(np.abs(res.weights[:, 1]).max(-1))),
-                         wall_s=res.wall_s))
-        print(_fmt_row(rows[-1]), flush=True)
-    md = _markdown(base.name, cond, rows)
+                         sd=s["sd"], median=s["median"], min=s["min"], max=s["max"],
+                         diverged=sum(r["diverged"] for r in ls), w1_mean=float(np.mean([r["w1"] for r in ls])),
+                         wa_absmax_median=float(np.median([r["wa_absmax"] for r in ls]))))
+    return rows
+
+
+def _read_lanes(dirs):
+    import csv
+
+    lanes, seen = [], set()
+    for d in dirs:
+        f = d / "ablations_lanes.csv"
+        if not f.is_file():
+            fail(f"--merge: {f} not found")
+        with open(f, newline="") as fh:
+            for r in csv.DictReader(fh):
+                key = (r["variant"], int(r["seed"]))
+                if key in seen:
+                    fail(f"--merge: variant {key[0]} seed {key[1]} appears twice")
+                seen.add(key)
+                lanes.append(dict(variant=r["variant"], seed=int(r["seed"]),
+                                  trials=int(r["trials"]) if r["trials"] else None,
+                                  converged=r["converged"] == "True", diverged=r["diverged"] == "True",
+                                  w1=float(r["w1"]), wa_absmax=float(r["wa_absmax"]), epochs=int(r["epochs"]),
+                                  total_steps=int(r["total_steps"])))
+    lanes.sort(key=lambda r: r["seed"])
+    return lanes, {}
+
+
+def _write(args, name, cond, rows, skipped, lanes=None) -> int:
+    from lmnav.io.results import atomic_write_text
+
+    for r in rows:
+        print(_fmt_row(r), flush=True)
+    md = _markdown(name, cond, rows, skipped)
     print(md)
     if args.out is not None:
         args.out.mkdir(parents=True, exist_ok=True)
@@ -117,7 +220,10 @@ def _main(args) -> int:
         atomic_write_text(args.out / "ablations.csv",
                           ",".join(hdr) + "\n" + "\n".join(",".join("" if r[k] is None else str(r[k]) for k in hdr)
                                                            for r in rows) + "\n")
-        _bar(rows, args.out / "ablations.png", f"{base.name} ({cond})")
+        if lanes:
+            atomic_write_text(args.out / "ablations_lanes.csv", ",".join(LANE_FIELDS) + "\n" + "\n".join(
+                ",".join("" if r[k] is None else str(r[k]) for k in LANE_FIELDS) for r in lanes) + "\n")
+        _bar(rows, args.out / "ablations.png", f"{name} ({cond})")
     return 0
 
 
@@ -127,13 +233,17 @@ def _fmt_row(r):
             f"(median {f(r['median'])})  w1 {r['w1_mean']:.3f}  max|w_A| {r['wa_absmax_median']:.2f}")
 
 
-def _markdown(name, cond, rows):
+def _markdown(name, cond, rows, skipped=None):
     f = lambda v: "–" if v is None else f"{v:.1f}"  # noqa: E731
-    lines = [f"### {name} ({cond})", "", "| variant | converged | trials mean ± sd | median | mean w1 | median max abs w_A |",
-             "|---|---|---|---|---|---|"]
+    lines = [f"### {name} ({cond})", "",
+             "| variant | n | converged | trials mean ± sd | median | max | mean w1 | median max abs w_A |",
+             "|---|---|---|---|---|---|---|---|"]
     for r in rows:
-        lines.append(f"| {r['variant']} | {r['converged_fraction']:.0%} | {f(r['mean'])} ± {f(r['sd'])} | "
-                     f"{f(r['median'])} | {r['w1_mean']:.3f} | {r['wa_absmax_median']:.2f} |")
+        lines.append(f"| {r['variant']} | {r['n']} | {r['converged_fraction']:.0%} | {f(r['mean'])} ± {f(r['sd'])} | "
+                     f"{f(r['median'])} | {r['max'] if r['max'] is not None else '–'} | {r['w1_mean']:.3f} | "
+                     f"{r['wa_absmax_median']:.2f} |")
+    for n, same in (skipped or {}).items():
+        lines.append(f"\n`{n}` is the same configuration as `{same}` here and was not run twice.")
     return "\n".join(lines) + "\n"
 
 

@@ -81,7 +81,10 @@ def seed_keys(seed: int, n: int) -> jnp.ndarray:
     return jax.vmap(lambda i: jax.random.fold_in(base, i))(jnp.arange(n))
 
 
-def prepare(cfg: Config, seeds: Optional[int] = None, seed: int = 0, conditions: Optional[list[str]] = None) -> Batch:
+def prepare(cfg: Config, seeds: Optional[int] = None, seed: int = 0, conditions: Optional[list[str]] = None,
+            first_seed: int = 0) -> Batch:
+    """The lane batch of ``cfg``: every condition x seeds ``first_seed .. first_seed + seeds - 1``
+    (seed i's key is fold_in(PRNGKey(seed), i), so a range of seeds can run as its own batch)."""
     n = seeds or cfg.seeds
     cc = condition_configs(cfg)
     if conditions:
@@ -94,14 +97,29 @@ def prepare(cfg: Config, seeds: Optional[int] = None, seed: int = 0, conditions:
         if static_from_config(c) != static:
             raise ConfigError(f"conditions.{name}: changes a static setting; conditions may only change traced values")
     ps, conds, sds = [], [], []
-    keys = seed_keys(seed, n)
+    keys = seed_keys(seed, first_seed + n)[first_seed:]
     for name, c in cc:
         p = params_from_config(c)
         ps.extend([p] * n)
         conds.extend([name] * n)
-        sds.extend(range(n))
+        sds.extend(range(first_seed, first_seed + n))
     all_keys = jnp.concatenate([keys] * len(cc))
     return Batch(static, stack_params(ps), all_keys, conds, sds, [c for c, _ in cc])
+
+
+def concat_batches(batches: list[Batch]) -> Batch:
+    """One batch from several with the same static settings (e.g. ablation variants that change
+    only traced values); condition names must differ between the parts."""
+    static = batches[0].static
+    for b in batches[1:]:
+        if b.static != static:
+            raise ConfigError("concat_batches: the batches differ in a static setting")
+    names = [n for b in batches for n in b.condition_names]
+    if len(set(names)) != len(names):
+        raise ConfigError(f"concat_batches: repeated condition names {names}")
+    params = jax.tree_util.tree_map(lambda *xs: jnp.concatenate(xs), *[b.params for b in batches])
+    return Batch(static, params, jnp.concatenate([b.keys for b in batches]), [c for b in batches for c in b.conditions],
+                 [s for b in batches for s in b.seeds], names)
 
 
 def device_name() -> str:
@@ -155,7 +173,8 @@ def _put(full, part, idx):
 def run_study(cfg: Config, seeds: Optional[int] = None, seed: int = 0, physics: str = "kinematic",
               chunk_steps: int = 100_000, progress: Optional[Callable[[dict], None]] = None,
               state=None, on_chunk: Optional[Callable] = None, conditions=None, body=None,
-              record_weights: bool = False, compact: bool = True) -> StudyResult:
+              record_weights: bool = False, compact: bool = True, first_seed: int = 0,
+              batch: Optional[Batch] = None) -> StudyResult:
     """Run every (condition, seed) lane of ``cfg`` to completion.
 
     The batch advances in jitted chunks of ``chunk_steps`` control steps. With ``compact`` the
@@ -166,8 +185,10 @@ def run_study(cfg: Config, seeds: Optional[int] = None, seed: int = 0, physics: 
 
     progress(summary) is called after every chunk; on_chunk(full_state) may save a checkpoint
     and return True to stop early (the result then covers the lanes as they are).
+    ``batch`` (from :func:`prepare` / :func:`concat_batches`) replaces the config's own lanes.
     """
-    batch = prepare(cfg, seeds, seed, conditions)
+    if batch is None:
+        batch = prepare(cfg, seeds, seed, conditions, first_seed)
     if body is None and physics != "kinematic":
         from lmnav.envs.physics import make_body
 

@@ -1,0 +1,58 @@
+"""experiments.ablations: variants grouped by static settings, seed ranges, merge."""
+
+import csv
+
+import pytest
+
+from experiments import ablations
+
+
+def _lanes(d):
+    with open(d / "ablations_lanes.csv", newline="") as f:
+        return list(csv.DictReader(f))
+
+
+@pytest.fixture(scope="module")
+def full(tmp_path_factory):
+    out = tmp_path_factory.mktemp("abl_full")
+    rc = ablations.main(["exp1", "--seeds", "4", "--only", "code", "--only", "no_ico", "--only", "online",
+                         "--set", "learning.epoch_cap=12", "--out", str(out), "--quiet"])
+    assert rc == 0
+    return out
+
+
+def test_variants_grouped_duplicates_named(full):
+    md = (full / "ablations.md").read_text()
+    lanes = _lanes(full)
+    # exp1's default update is online, so the "online" variant is the default and runs once
+    assert {r["variant"] for r in lanes} == {"code", "no_ico"}
+    assert "`online` is the same configuration as `code`" in md
+    assert sorted(int(r["seed"]) for r in lanes if r["variant"] == "code") == [0, 1, 2, 3]
+    # ICO off never learns w1; ICO on does
+    assert all(float(r["w1"]) == 0.0 for r in lanes if r["variant"] == "no_ico")
+    assert any(float(r["w1"]) > 0.0 for r in lanes if r["variant"] == "code")
+    for name in ("ablations.csv", "ablations.png"):
+        assert (full / name).stat().st_size > 0
+
+
+def test_seed_ranges_merge_to_the_full_run(full, tmp_path):
+    parts = []
+    for rng in ("0:2", "2:4"):
+        d = tmp_path / rng.replace(":", "_")
+        assert ablations.main(["exp1", "--seed-range", rng, "--only", "code", "--only", "no_ico",
+                               "--set", "learning.epoch_cap=12", "--out", str(d), "--quiet"]) == 0
+        parts.append(d)
+    merged = tmp_path / "merged"
+    assert ablations.main(["exp1", "--merge", *map(str, parts), "--out", str(merged)]) == 0
+    key = lambda r: (r["variant"], int(r["seed"]))  # noqa: E731
+    a = sorted(_lanes(full), key=key)
+    b = sorted(_lanes(merged), key=key)
+    assert [key(r) for r in a] == [key(r) for r in b]
+    for ra, rb in zip(a, b):  # same keys, widths >= 2: the same per-seed results
+        assert (ra["trials"], ra["epochs"], ra["total_steps"]) == (rb["trials"], rb["epochs"], rb["total_steps"])
+    assert (merged / "ablations.md").read_text().split("\n")[4:6] == (full / "ablations.md").read_text().split("\n")[4:6]
+
+
+def test_bad_seed_range(capsys):
+    assert ablations.main(["exp1", "--seed-range", "3:1", "--only", "code"]) == 2
+    assert "--seed-range" in capsys.readouterr().err
