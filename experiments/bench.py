@@ -112,7 +112,7 @@ def bench_batch(cfg, lanes: int, steps: int, repeats: int, warmup: int, physics:
     import jax
     import jax.numpy as jnp
 
-    from lmnav import experiment, loop
+    from lmnav import _xla_cpu, experiment, loop
 
     static, params, keys = _lanes_batch(cfg, lanes)
     runner = experiment.Runner(static, _body(static, physics))
@@ -121,7 +121,7 @@ def bench_batch(cfg, lanes: int, steps: int, repeats: int, warmup: int, physics:
     init_s = time.perf_counter() - t
     k = jnp.asarray(steps, jnp.int32)
     t = time.perf_counter()
-    compiled = runner.chunk.lower(s0, params, k).compile()
+    compiled = _xla_cpu.compile(runner.chunk.lower(s0, params, k))
     compile_s = time.perf_counter() - t
     if warmup:
         s0 = jax.block_until_ready(compiled(s0, params, jnp.asarray(warmup, jnp.int32)))
@@ -146,7 +146,7 @@ def bench_loop(cfg, lanes: int, steps: int, batch_run_s: float | None, repeats: 
     import jax
     import jax.numpy as jnp
 
-    from lmnav import loop
+    from lmnav import _xla_cpu, loop
 
     static, params, keys = _lanes_batch(cfg, lanes)
     body = _body(static, physics)
@@ -157,7 +157,7 @@ def bench_loop(cfg, lanes: int, steps: int, batch_run_s: float | None, repeats: 
     jax.block_until_ready(states)
     k = jnp.asarray(steps, jnp.int32)
     t = time.perf_counter()
-    compiled = chunk1.lower(states[0], ps[0], k).compile()
+    compiled = _xla_cpu.compile(chunk1.lower(states[0], ps[0], k))
     compile_s = time.perf_counter() - t
 
     def run_all():
@@ -206,6 +206,7 @@ def bench_mjx_breakdown(cfg, lanes: int, steps: int, repeats: int) -> list[dict]
     import jax
     import jax.numpy as jnp
 
+    from lmnav import _xla_cpu
     from lmnav.envs import physics as phys_mod
 
     static, params, keys = _lanes_batch(cfg, lanes)
@@ -226,7 +227,7 @@ def bench_mjx_breakdown(cfg, lanes: int, steps: int, repeats: int) -> list[dict]
             return jax.lax.fori_loop(0, steps, lambda _, c: fn(*c), (s0, jnp.zeros((), jnp.float32)))
         f = jax.jit(loop)
         t = time.perf_counter()
-        c = f.lower(state).compile()
+        c = _xla_cpu.compile(f.lower(state))
         comp = time.perf_counter() - t
         jax.block_until_ready(c(state))
         _, ts = _timed(lambda: jax.block_until_ready(c(state)), repeats)

@@ -1,4 +1,6 @@
-"""XLA:CPU lowering choice for JAX's Threefry hash (speed only; bit-identical numbers).
+"""XLA:CPU settings for lmnav's control loop (speed only).
+
+1. Threefry lowering (bit-identical numbers).
 
 On CPU, JAX lowers ``threefry2x32`` (behind every ``jax.random`` draw with the default key
 type) as a rolled 5-iteration ``fori_loop``, to save compile time. Inside lmnav's control step
@@ -12,13 +14,42 @@ only how future compilations are lowered, never a random value (``tests/test_xla
 checks the Random123 known-answer vector and ``jax.random`` against the rolled lowering).
 lmnav calls it on import; set ``LMNAV_ROLLED_THREEFRY=1`` to keep JAX's default. It relies on a
 private JAX module: if that moves, it does nothing and returns False.
+
+2. Compile options. :func:`compile` compiles a ``jax.jit(...).lower(...)`` result with
+:data:`CPU_COMPILE_OPTIONS` when the target is the CPU. Today that switches off XLA:CPU's YNNPACK
+fusions for this one program: they take the small (lanes x window) reductions of the RBF
+readout away from XLA's own fused loops, which on the 2-core CPU made the Exp. 1 step at 60
+lanes 130 us instead of 92 us. The option is per compilation (nothing global changes); a jaxlib
+that does not know it gets a plain compile. Set ``LMNAV_PLAIN_COMPILE=1`` to turn it off.
+Compiling with other options can change float rounding, so results are a function of (key,
+batch layout, device, these options).
 """
 
 from __future__ import annotations
 
 import os
 
+import jax
+
+CPU_COMPILE_OPTIONS = {"xla_cpu_experimental_ynn_fusion_type": ""}
 _done = False
+_options_ok: bool | None = None
+
+
+def compile(lowered):
+    """``lowered.compile()``, with :data:`CPU_COMPILE_OPTIONS` on CPU where the jaxlib knows them."""
+    global _options_ok
+    if (jax.default_backend() == "cpu" and _options_ok is not False
+            and os.environ.get("LMNAV_PLAIN_COMPILE", "") not in ("1", "true", "yes")):
+        try:
+            out = lowered.compile(compiler_options=CPU_COMPILE_OPTIONS)
+            _options_ok = True
+            return out
+        except Exception as e:  # a jaxlib without the option: plain compile from now on
+            if "compile option" not in str(e):
+                raise
+            _options_ok = False
+    return lowered.compile()
 
 
 def use_unrolled_threefry() -> bool:

@@ -19,7 +19,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from lmnav import loop
+from lmnav import _xla_cpu, loop
 from lmnav.config import Config, ConfigError, apply_overrides
 from lmnav.params import Params, Static, params_from_config, static_from_config
 
@@ -202,7 +202,7 @@ def run_study(cfg: Config, seeds: Optional[int] = None, seed: int = 0, physics: 
 
     def compile_for(width, s, p):
         if width not in compiled:
-            compiled[width] = runner.chunk.lower(s, p, k).compile()
+            compiled[width] = _xla_cpu.compile(runner.chunk.lower(s, p, k))
         return compiled[width]
 
     def chunk_fn(width, s, p):

@@ -66,7 +66,7 @@ from typing import Any, Callable, Mapping, Optional, Sequence, Union
 import jax
 import numpy as np
 
-from lmnav import experiment, loop
+from lmnav import _xla_cpu, experiment, loop
 from lmnav.config import Config, ConfigError, apply_overrides
 from lmnav.params import ALIASES, TRACED, Params, params_from_config, static_from_config
 
@@ -531,7 +531,7 @@ class _Exec:
     def compiled_chunk(self, s, p, k):
         w = int(s.task.epoch.shape[0])
         if w not in self.compiled:
-            self.compiled[w] = self.chunk.lower(s, p, k).compile()
+            self.compiled[w] = _xla_cpu.compile(self.chunk.lower(s, p, k))
         return self.compiled[w]
 
     def width(self, n_running: int, full: int) -> int:

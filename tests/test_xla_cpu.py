@@ -60,3 +60,13 @@ def test_lowering_changes_the_compiled_program():
         jax.clear_caches()
     unrolled = jax.jit(f).lower(jax.random.PRNGKey(0)).compile().as_text()
     assert n_while(rolled) >= 1 and n_while(unrolled) == 0
+
+
+def test_compile_options_apply_on_cpu_and_keep_results():
+    w = jnp.arange(2 * 50, dtype=jnp.float32).reshape(2, 50) / 7.0
+    i = jnp.tile(jnp.arange(0, 41, dtype=jnp.int32)[None], (60, 1))
+    phi = jnp.linspace(0.0, 1.0, 60 * 41, dtype=jnp.float32).reshape(60, 41)
+    lo = jax.jit(jax.vmap(lambda ii, pp: jnp.sum(w[:, ii] * pp[None, :], axis=-1))).lower(i, phi)
+    fast = _xla_cpu.compile(lo)
+    assert "__ynn_fusion" not in fast.as_text()
+    np.testing.assert_allclose(np.asarray(fast(i, phi)), np.asarray(lo.compile()(i, phi)), rtol=1e-6)
