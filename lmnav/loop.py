@@ -393,8 +393,8 @@ def _advance(start, control, pending, running, s, p, max_steps):
     """At most max_steps steps of ``(start where pending, then control)`` while ``running``.
 
     Two nested loops run exactly that sequence of steps: the outer one does the trial-start half
-    of a step where a trial has just ended, the inner one runs plain control steps until some
-    trial ends. Keeping the conditional out of the inner loop lets XLA update the weight and
+    of a step where a trial has just ended (``pending``: running lanes only; finished lanes keep
+    their flag), the inner one runs the control steps until some trial ends. Keeping the conditional out of the inner loop lets XLA update the weight and
     increment arrays in place; with the conditional in the loop body it copied both (2 x N
     floats per lane) on every step.
     """
@@ -412,8 +412,9 @@ def _advance(start, control, pending, running, s, p, max_steps):
     def outer_body(c):
         st, i = c
         st = jax.lax.cond(pending(st), start, lambda a, b: a, st, p)
-        st = control(st, p)[0]
-        return jax.lax.while_loop(inner_cond, inner_body, (st, i + 1))
+        # every control step runs in the inner loop's body (one compiled computation), so a
+        # lane's arithmetic does not depend on when other lanes end their trials
+        return jax.lax.while_loop(inner_cond, inner_body, (st, i))
 
     return jax.lax.while_loop(outer_cond, outer_body, (s, jnp.asarray(0, I32)))[0]
 
@@ -478,8 +479,11 @@ def make_batch(static: Static, body=None, record_weights: bool = False):
     def running(s):
         return jnp.any(~is_done(static, s))
 
+    def pending(s):  # a running lane has just ended a trial (finished lanes keep their flag)
+        return jnp.any(s.task.reset_pending & ~is_done(static, s))
+
     def chunk(s, p, max_steps):
-        return _advance(vstart, vcontrol, lambda st: jnp.any(st.task.reset_pending), running, s, p, max_steps)
+        return _advance(vstart, vcontrol, pending, running, s, p, max_steps)
 
     def run(keys, p):
         return chunk(vinit(keys, p), p, jnp.asarray(_NO_LIMIT, I32))
