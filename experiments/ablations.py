@@ -71,7 +71,7 @@ def variant_config(cfg, overrides, condition=None):
 def build_parser():
     ap = argparse.ArgumentParser(prog="python -m experiments.ablations", description=__doc__.split("\n\n")[0])
     ap.add_argument("experiment")
-    ap.add_argument("--seeds", type=int, default=None, help="seeds per variant (default: the config's)")
+    ap.add_argument("--seeds", type=int, default=None, help=f"seeds per variant (default {DEFAULT_SEEDS})")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--seed-range", default=None, metavar="A:B", help="run seeds A..B-1 only")
     ap.add_argument("--out", type=Path, default=None)
@@ -89,12 +89,13 @@ def main(argv=None) -> int:
     return run_guarded(lambda: _main(args))
 
 
+DEFAULT_SEEDS = 60  # per variant (issue 9: the tables are at 60 seeds per variant)
 LANE_FIELDS = ("variant", "seed", "trials", "converged", "diverged", "w1", "wa_absmax", "epochs", "total_steps")
 
 
-def _seed_range(args, default_seeds):
+def _seed_range(args):
     if args.seed_range is None:
-        return 0, args.seeds or default_seeds
+        return 0, args.seeds or DEFAULT_SEEDS
     try:
         a, b = (int(x) for x in args.seed_range.split(":"))
     except ValueError:
@@ -123,7 +124,7 @@ def _main(args) -> int:
     unknown = [n for n in names if n not in allv]
     if unknown:
         fail(f"--only: unknown variant(s) {unknown} (have: {', '.join(allv)})")
-    first, nseeds = _seed_range(args, base.seeds)
+    first, nseeds = _seed_range(args)
     cfgs = {n: variant_config(base, allv[n], cond) for n in names}  # validates every variant first
     lanes, skipped = _run_variants(args, cfgs, first, nseeds)
     return _write(args, base.name, cond, _rows(lanes), skipped, lanes)
