@@ -249,9 +249,12 @@ def _markdown(name, cond, rows, skipped=None):
 
 
 def _bar(rows, path, title):
+    """Mean ± sd of the converged runs per variant; each label carries the converged count, and a
+    variant with no converged run has no bar."""
     from lmnav.io.plots import plot_condition_bars
 
-    plot_condition_bars({r["variant"]: r["mean"] or 0.0 for r in rows}, {r["variant"]: r["sd"] or 0.0 for r in rows},
+    label = {r["variant"]: f"{r['variant']}\n{round(r['converged_fraction'] * r['n'])}/{r['n']} conv." for r in rows}
+    plot_condition_bars({label[r["variant"]]: r["mean"] for r in rows}, {label[r["variant"]]: r["sd"] for r in rows},
                         None, path, title=title)
 
 
