@@ -99,12 +99,13 @@ def prepare(cfg: Config, seeds: Optional[int] = None, seed: int = 0, conditions:
     ps, conds, sds = [], [], []
     keys = seed_keys(seed, first_seed + n)[first_seed:]
     for name, c in cc:
-        p = params_from_config(c)
-        ps.extend([p] * n)
+        p = params_from_config(c)  # one row per condition, repeated for its n seeds
+        ps.append(jax.tree_util.tree_map(lambda x: jnp.broadcast_to(jnp.asarray(x), (n,) + jnp.shape(x)), p))
         conds.extend([name] * n)
         sds.extend(range(first_seed, first_seed + n))
     all_keys = jnp.concatenate([keys] * len(cc))
-    return Batch(static, stack_params(ps), all_keys, conds, sds, [c for c, _ in cc])
+    params = jax.tree_util.tree_map(lambda *xs: jnp.concatenate(xs), *ps)
+    return Batch(static, params, all_keys, conds, sds, [c for c, _ in cc])
 
 
 def concat_batches(batches: list[Batch]) -> Batch:
