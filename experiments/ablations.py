@@ -19,7 +19,8 @@ mode, the threshold) is its own batched call. A variant identical to the default
 and named in the table (e.g. ``online`` in Exp. 1, whose default update is online).
 
 With --out it writes ablations.md, ablations.csv, ablations.png and ablations_lanes.csv (one row
-per variant x seed). ``--seed-range A:B`` runs seeds A..B-1 only (the same keys as in the full
+per variant x seed), rewritten after each batched call so that a stopped study keeps the groups
+it finished. ``--seed-range A:B`` runs seeds A..B-1 only (the same keys as in the full
 run), so a study can be spread over processes or machines; ``--merge`` combines their
 ablations_lanes.csv files into the table.
 """
@@ -126,12 +127,19 @@ def _main(args) -> int:
         fail(f"--only: unknown variant(s) {unknown} (have: {', '.join(allv)})")
     first, nseeds = _seed_range(args)
     cfgs = {n: variant_config(base, allv[n], cond) for n in names}  # validates every variant first
-    lanes, skipped = _run_variants(args, cfgs, first, nseeds)
+    def partial(lanes, skipped):  # after each batched call: the finished groups are on disk
+        if args.out is not None:
+            _write(args, base.name, cond, _rows(lanes), skipped, lanes, echo=False)
+
+    lanes, skipped = _run_variants(args, cfgs, first, nseeds, on_group=partial)
     return _write(args, base.name, cond, _rows(lanes), skipped, lanes)
 
 
-def _run_variants(args, cfgs, first, nseeds):
-    """Run the variants (grouped by static settings) and return per-lane records."""
+def _run_variants(args, cfgs, first, nseeds, on_group=None):
+    """Run the variants (grouped by static settings) and return per-lane records.
+
+    on_group(lanes so far, skipped) is called after each batched call, so an interrupted study
+    keeps the groups it finished."""
     import numpy as np
 
     from lmnav.config import config_to_dict
@@ -163,8 +171,10 @@ def _run_variants(args, cfgs, first, nseeds):
                               epochs=int(res.epochs[i]), total_steps=int(res.total_steps[i])))
         print(f"{'+'.join(members)}: {len(res.trials)} lanes, wall {res.wall_s:.1f} s, "
               f"compile {res.compile_s:.1f} s on {res.device}", flush=True)
-    order = {n: i for i, n in enumerate(cfgs)}
-    lanes.sort(key=lambda r: (order[r["variant"]], r["seed"]))
+        order = {n: i for i, n in enumerate(cfgs)}
+        lanes.sort(key=lambda r: (order[r["variant"]], r["seed"]))
+        if on_group is not None:
+            on_group(lanes, skipped)
     return lanes, skipped
 
 
@@ -207,13 +217,14 @@ def _read_lanes(dirs):
     return lanes, {}
 
 
-def _write(args, name, cond, rows, skipped, lanes=None) -> int:
+def _write(args, name, cond, rows, skipped, lanes=None, echo=True) -> int:
     from lmnav.io.results import atomic_write_text
 
-    for r in rows:
-        print(_fmt_row(r), flush=True)
     md = _markdown(name, cond, rows, skipped)
-    print(md)
+    if echo:
+        for r in rows:
+            print(_fmt_row(r), flush=True)
+        print(md)
     if args.out is not None:
         args.out.mkdir(parents=True, exist_ok=True)
         atomic_write_text(args.out / "ablations.md", md)
