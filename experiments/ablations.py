@@ -140,6 +140,8 @@ def _run_variants(args, cfgs, first, nseeds, on_group=None):
 
     on_group(lanes so far, skipped) is called after each batched call, so an interrupted study
     keeps the groups it finished."""
+    import dataclasses
+
     import numpy as np
 
     from lmnav.config import config_to_dict
@@ -154,11 +156,12 @@ def _run_variants(args, cfgs, first, nseeds, on_group=None):
         if n not in skipped:
             groups.setdefault(static_from_config(c), []).append(n)
     lanes = []
+    order = {n: i for i, n in enumerate(cfgs)}
     for members in groups.values():
         parts = []
         for n in members:
             b = prepare(cfgs[n], seeds=nseeds, seed=args.seed, first_seed=first)
-            parts.append(b.__class__(b.static, b.params, b.keys, [n] * len(b.conditions), b.seeds, [n]))
+            parts.append(dataclasses.replace(b, conditions=[n] * len(b.conditions), condition_names=[n]))
         batch = concat_batches(parts)
         c0 = cfgs[members[0]]
         prog = Progress(c0.learning.epoch_cap, quiet=args.quiet, label=f"{'+'.join(members)}: ")
@@ -171,7 +174,6 @@ def _run_variants(args, cfgs, first, nseeds, on_group=None):
                               epochs=int(res.epochs[i]), total_steps=int(res.total_steps[i])))
         print(f"{'+'.join(members)}: {len(res.trials)} lanes, wall {res.wall_s:.1f} s, "
               f"compile {res.compile_s:.1f} s on {res.device}", flush=True)
-        order = {n: i for i, n in enumerate(cfgs)}
         lanes.sort(key=lambda r: (order[r["variant"]], r["seed"]))
         if on_group is not None:
             on_group(lanes, skipped)

@@ -52,35 +52,32 @@ def compile(lowered):
     return lowered.compile()
 
 
-def use_unrolled_threefry() -> bool:
-    """Lower threefry2x32 unrolled on CPU from now on. Returns True if the rule is in place."""
-    global _done
-    if _done:
-        return True
+def _register_threefry_cpu_rule(name: str) -> bool:
+    """Register JAX's lowering rule ``name`` for threefry2x32 on CPU; False if JAX lacks it."""
     try:
         from jax._src.interpreters import mlir
         from jax._src.random import threefry2x32 as tf
 
-        rule = tf._threefry2x32_lowering_rule  # the unrolled rule JAX registers for other backends
-        mlir.register_lowering(tf.threefry2x32_p, rule, platform="cpu")
+        mlir.register_lowering(tf.threefry2x32_p, getattr(tf, name), platform="cpu")
     except (ImportError, AttributeError):  # pragma: no cover - a JAX without these internals
         return False
-    _done = True
     return True
+
+
+def use_unrolled_threefry() -> bool:
+    """Lower threefry2x32 unrolled on CPU from now on. Returns True if the rule is in place."""
+    global _done
+    # the unrolled rule is the one JAX registers for the other backends
+    _done = _done or _register_threefry_cpu_rule("_threefry2x32_lowering_rule")
+    return _done
 
 
 def use_rolled_threefry() -> bool:
     """Restore JAX's rolled CPU lowering (for tests and comparisons)."""
     global _done
-    try:
-        from jax._src.interpreters import mlir
-        from jax._src.random import threefry2x32 as tf
-
-        mlir.register_lowering(tf.threefry2x32_p, tf._threefry2x32_cpu_lowering_rule, platform="cpu")
-    except (ImportError, AttributeError):  # pragma: no cover
-        return False
-    _done = False
-    return True
+    ok = _register_threefry_cpu_rule("_threefry2x32_cpu_lowering_rule")
+    _done = _done and not ok
+    return ok
 
 
 if os.environ.get("LMNAV_ROLLED_THREEFRY", "") not in ("1", "true", "yes"):

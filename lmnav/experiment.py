@@ -72,8 +72,8 @@ def _yaml(v) -> str:
     return yaml.safe_dump(v, default_flow_style=True).strip().removesuffix("...").strip()
 
 
-def stack_params(ps: list[Params]) -> Params:
-    return jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *ps)
+def _concat_params(ps: list[Params]) -> Params:
+    return jax.tree_util.tree_map(lambda *xs: jnp.concatenate(xs), *ps)
 
 
 def seed_keys(seed: int, n: int) -> jnp.ndarray:
@@ -104,8 +104,7 @@ def prepare(cfg: Config, seeds: Optional[int] = None, seed: int = 0, conditions:
         conds.extend([name] * n)
         sds.extend(range(first_seed, first_seed + n))
     all_keys = jnp.concatenate([keys] * len(cc))
-    params = jax.tree_util.tree_map(lambda *xs: jnp.concatenate(xs), *ps)
-    return Batch(static, params, all_keys, conds, sds, [c for c, _ in cc])
+    return Batch(static, _concat_params(ps), all_keys, conds, sds, [c for c, _ in cc])
 
 
 def concat_batches(batches: list[Batch]) -> Batch:
@@ -118,8 +117,7 @@ def concat_batches(batches: list[Batch]) -> Batch:
     names = [n for b in batches for n in b.condition_names]
     if len(set(names)) != len(names):
         raise ConfigError(f"concat_batches: repeated condition names {names}")
-    params = jax.tree_util.tree_map(lambda *xs: jnp.concatenate(xs), *[b.params for b in batches])
-    return Batch(static, params, jnp.concatenate([b.keys for b in batches]), [c for b in batches for c in b.conditions],
+    return Batch(static, _concat_params([b.params for b in batches]), jnp.concatenate([b.keys for b in batches]), [c for b in batches for c in b.conditions],
                  [s for b in batches for s in b.seeds], names)
 
 

@@ -394,9 +394,9 @@ def _advance(start, control, pending, running, s, p, max_steps):
 
     Two nested loops run exactly that sequence of steps: the outer one does the trial-start half
     of a step where a trial has just ended (``pending``: running lanes only; finished lanes keep
-    their flag), the inner one runs the control steps until some trial ends. Keeping the conditional out of the inner loop lets XLA update the weight and
-    increment arrays in place; with the conditional in the loop body it copied both (2 x N
-    floats per lane) on every step.
+    their flag), the inner one runs the control steps until some trial ends. Keeping the
+    conditional out of the inner loop lets XLA update the weight and increment arrays in place;
+    with the conditional in the loop body it copied both (2 x N floats per lane) on every step.
     """
 
     def inner_cond(c):
