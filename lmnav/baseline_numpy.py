@@ -141,6 +141,21 @@ def collides(boxes, px, py, radius: float) -> bool:
     return bool(np.any(np.square(lx - qx) + np.square(ly - qy) < F32(radius * radius)))
 
 
+def slide(boxes, x0, y0, x1, y1, radius: float):
+    """Push (x1, y1) out of every overlapped box along its contact normal; stay at (x0, y0) if the
+    result still overlaps (lmnav.envs.geometry.slide)."""
+    c, h, cs, sn = boxes
+    lx, ly = _to_local(c, cs, sn, x1, y1)
+    dx, dy = lx - np.clip(lx, -h[:, 0], h[:, 0]), ly - np.clip(ly, -h[:, 1], h[:, 1])
+    dist = np.sqrt(dx * dx + dy * dy)
+    safe = np.where(dist > F32(1e-9), dist, F32(1.0))
+    pen = np.where(dist < F32(radius), F32(radius) * F32(1.0 + 1e-4) - dist, F32(0.0))
+    ux, uy = dx / safe, dy / safe
+    px = F32(x1 + np.sum(pen * (cs * ux - sn * uy)))
+    py = F32(y1 + np.sum(pen * (sn * ux + cs * uy)))
+    return (px, py) if not collides(boxes, px, py, radius) else (F32(x0), F32(y0))
+
+
 # --------------------------------------------------------------------------------------------
 # RBF network (lmnav.rbf.features, dense)
 # --------------------------------------------------------------------------------------------
@@ -556,7 +571,9 @@ class NumpyAgent:
         om = -p["turn_rate"] * u * go
         nx = self.x + v * np.cos(self.psi) * F32(st.dt)
         ny = self.y + v * np.sin(self.psi) * F32(st.dt)
-        if not collides(self.boxes, nx, ny, st.body_radius):
+        if st.collision == "slide":
+            self.x, self.y = slide(self.boxes, self.x, self.y, nx, ny, st.body_radius)
+        elif not collides(self.boxes, nx, ny, st.body_radius):
             self.x, self.y = F32(nx), F32(ny)
         self.psi = F32(self.psi + om * F32(st.dt))
 

@@ -99,6 +99,8 @@ class RobotCfg:
     start: tuple[float, float, float] = _f(doc="x (m), y (m), heading (deg, CCW from +x)")
     speed_drop: float = _f(0.0, lo=0.0, hi=1.0, doc="v = speed * (1 - speed_drop * |u|)")
     body_radius: float = _f(0.5, lo=0.0, lo_open=True, doc="collision radius (m)")
+    collision: str = _f("slide", choices=("stop", "slide"),
+                        doc="a step into a wall/box: slide (keep the tangential part) or stop (stay put)")
     control_interval: int = _f(1, lo=1, hi=100, doc="physics steps of 0.01 s per control step")
     noise: float = _f(0.05, lo=0.0, hi=1.0, doc="colored uniform sensor-noise strength")
     noise_coef: float = _f(0.9, lo=0.0, hi=1.0, doc="AR(1) coefficient of the sensor noise")

@@ -112,7 +112,8 @@ class LoopState:
 
 
 def make_body(static: Static) -> KinematicBody:
-    return KinematicBody(static.obstacles, static.rays, static.start, static.dt, static.body_radius)
+    return KinematicBody(static.obstacles, static.rays, static.start, static.dt, static.body_radius,
+                         static.collision)
 
 
 def _optimizers(static: Static):

@@ -122,6 +122,7 @@ class Static:
     start: tuple[float, float, float]
     dt: float
     body_radius: float
+    collision: str  # "stop" | "slide"
     control_interval: int
     reward_steps: int
     phase_timeout: int
@@ -183,6 +184,7 @@ def static_from_config(cfg: Config) -> Static:
         start=tuple(cfg.robot.start),
         dt=cfg.robot.dt,
         body_radius=cfg.robot.body_radius,
+        collision=cfg.robot.collision,
         control_interval=cfg.robot.control_interval,
         reward_steps=cfg.reward.steps,
         phase_timeout=cfg.reward.phase_timeout,

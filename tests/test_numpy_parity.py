@@ -139,7 +139,8 @@ def test_exp3_parity_amos_previous_reward_blackout():
 
 
 def test_geometry_and_features_match():
-    """Ray casting, collisions (rotated boxes) and dense features against lmnav.envs / lmnav.rbf."""
+    """Ray casting, collisions and sliding (rotated boxes) and dense features against lmnav.envs /
+    lmnav.rbf."""
     from lmnav import baseline_numpy as bn
     from lmnav import rbf
     from lmnav.envs import geometry
@@ -153,7 +154,9 @@ def test_geometry_and_features_match():
         o, d = geometry.ray_world((x, y, psi), lay.offsets, lay.angles)
         hits = geometry.cast_rays(st.obstacles, o, d, jnp.asarray(lay.ranges, jnp.float32))
         idx, phi = rbf.window_features(st.grid, xin, c0)
-        return o, d, hits, geometry.collides(st.obstacles, x, y, st.body_radius), idx, phi
+        coll = geometry.collides(st.obstacles, x, y, st.body_radius)
+        slid = geometry.slide(st.obstacles, x, y, x + 0.05 * jnp.cos(psi), y + 0.05 * jnp.sin(psi), st.body_radius)
+        return o, d, hits, coll, jnp.stack(slid), idx, phi
 
     rng = np.random.default_rng(0)
     centres = [np.asarray(c, np.float32) for c in st.grid.centres]
@@ -161,9 +164,11 @@ def test_geometry_and_features_match():
         x, y, psi = np.float32(rng.uniform(-0.5, 7.5)), np.float32(rng.uniform(-7, 1)), np.float32(rng.uniform(-4, 4))
         xin = rng.uniform([0, 0, -np.pi, 0], [1.5, 1.5, np.pi, 5]).astype(np.float32)
         c0 = rng.uniform(0, 1, 4).astype(np.float32)
-        o, d, hits, coll, idx, phi = jax.device_get(ref(x, y, psi, xin, c0))
+        o, d, hits, coll, slid, idx, phi = jax.device_get(ref(x, y, psi, xin, c0))
         np.testing.assert_allclose(bn.cast_rays(boxes, o, d, np.asarray(lay.ranges, np.float32)), hits, atol=1e-5)
         assert bn.collides(boxes, x, y, st.body_radius) == bool(coll)
+        x1, y1 = np.float32(x + 0.05 * np.cos(psi)), np.float32(y + 0.05 * np.sin(psi))
+        np.testing.assert_allclose(bn.slide(boxes, x, y, x1, y1, st.body_radius), slid, atol=1e-5)
         dense = np.zeros(st.grid.size, np.float32)
         np.add.at(dense, idx, phi)
         got = bn.rbf_features(centres, st.grid.sigmas, st.grid.threshold, xin, c0)

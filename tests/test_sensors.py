@@ -133,3 +133,50 @@ def test_nimm_ray_values_and_side_sums_at_a_wall():
     assert L[0] == pytest.approx(0.5 / math.cos(math.radians(18)), abs=1e-3)
     # side rays from y=15 at 45 deg: 1 / cos(45)
     assert L[2] == pytest.approx(1.0 / math.cos(math.radians(45)), abs=1e-3)
+
+
+def test_slide_keeps_the_tangential_part_of_a_step():
+    arena = load_config("exp1").arena  # walls at x = 25 (east) and y = 16 (north)
+    obs = geometry.obstacles_from_arena(arena)
+    f = jnp.float32
+    # 0.5 m disc touching the east wall, stepping north-east: x is held at 25 - 0.5, y moves on
+    x, y = geometry.slide(obs, f(24.5), f(0.0), f(24.6), f(0.1), 0.5)
+    assert float(x) == pytest.approx(24.5, abs=1e-3) and float(y) == pytest.approx(0.1, abs=1e-6)
+    # a free step is returned unchanged
+    x, y = geometry.slide(obs, f(0.0), f(0.0), f(0.1), f(0.1), 0.5)
+    assert (float(x), float(y)) == (pytest.approx(0.1), pytest.approx(0.1))
+    # into the north-east corner: pushed out of both walls
+    x, y = geometry.slide(obs, f(24.49), f(15.49), f(24.6), f(15.6), 0.5)
+    assert float(x) <= 24.5 and float(y) <= 15.5
+    assert not bool(geometry.collides(obs, x, y, 0.5))
+    # a 2 x 2 box rotated by 45 deg at the origin: a disc moving east against its south-west face
+    # slides along the face (its distance to the box stays the radius)
+    ob = _box_obstacle((0.0, 0.0), (2.0, 2.0), 45.0)
+    r = 0.3
+    # start on the outward normal of the south-west face, at distance r from it
+    n = np.array([-1.0, -1.0]) / math.sqrt(2)
+    p0 = (n * (1.0 + r)).astype(np.float32)  # the face is 1 m (half the side) from the centre
+    step = np.array([0.05, 0.0], np.float32)  # half into the face, half along it
+    x, y = geometry.slide(ob, f(p0[0]), f(p0[1]), f(p0[0] + step[0]), f(p0[1] + step[1]), r)
+    moved = np.array([float(x), float(y)]) - p0
+    tangent = np.array([1.0, -1.0]) / math.sqrt(2)
+    assert float(moved @ tangent) == pytest.approx(float(step @ tangent), abs=1e-4)
+    assert float(moved @ n) == pytest.approx(0.0, abs=1e-4)
+
+
+def test_stop_and_slide_bodies_against_a_wall():
+    """Driving obliquely into the north wall: "stop" stays put once in contact, "slide" runs along
+    the wall; neither ever overlaps it."""
+    cfg = load_config("exp1")
+    ends = {}
+    for mode in ("stop", "slide"):
+        c = apply_overrides(cfg, [f"robot.collision={mode}"])
+        st, p = static_from_config(c), params_from_config(c)
+        body = loop.make_body(st)
+        s = body.init().replace(x=jnp.float32(0.0), y=jnp.float32(15.0), psi=jnp.float32(math.radians(60)))
+        for _ in range(300):  # 3 s at 1.13 m/s, no turning
+            s = body.step(s, jnp.float32(0.0), jnp.float32(1.0), p)
+            assert float(s.y) <= 15.5 + 1e-3
+        ends[mode] = float(s.x)
+    assert ends["stop"] < 0.6  # stopped after ~0.5 m of travel (0.29 m of x)
+    assert ends["slide"] > 3.0 * 1.13 * math.cos(math.radians(60)) * 0.9

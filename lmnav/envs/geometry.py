@@ -94,6 +94,27 @@ def collides(obs: Obstacles, px, py, radius):
     return jnp.any(jnp.square(lx - qx) + jnp.square(ly - qy) < radius * radius)
 
 
+def slide(obs: Obstacles, x0, y0, x1, y1, radius):
+    """Where a disc of ``radius`` moving from (x0, y0) to (x1, y1) ends up if obstacles are rigid
+    and frictionless: the new position is pushed out of every obstacle it overlaps along that
+    obstacle's contact normal (so the tangential part of the step is kept). If the pushed
+    position still overlaps something (a corner between two obstacles, or a centre inside a
+    box), the disc stays at (x0, y0). A free step is returned unchanged.
+    """
+    c, h, cs, sn = obs.arrays(jnp.asarray(x1).dtype)
+    lx, ly = _to_local(c, cs, sn, x1, y1)
+    dx = lx - jnp.clip(lx, -h[:, 0], h[:, 0])
+    dy = ly - jnp.clip(ly, -h[:, 1], h[:, 1])
+    dist = jnp.sqrt(dx * dx + dy * dy)
+    safe = jnp.where(dist > 1e-9, dist, 1.0)
+    pen = jnp.where(dist < radius, radius * (1.0 + 1e-4) - dist, 0.0)
+    ux, uy = dx / safe, dy / safe  # local outward normal
+    px = x1 + jnp.sum(pen * (cs * ux - sn * uy))
+    py = y1 + jnp.sum(pen * (sn * ux + cs * uy))
+    ok = ~collides(obs, px, py, radius)
+    return jnp.where(ok, px, x0), jnp.where(ok, py, y0)
+
+
 def ray_world(pose, offsets, angles):
     """World-frame origins and unit directions of body-frame rays.
 

@@ -2,8 +2,11 @@
 
 Per control step of dt seconds: v = speed (1 - speed_drop |u|) go, omega = -turn_rate u go
 (u > 0 turns clockwise = right), x += v cos(psi) dt, y += v sin(psi) dt, psi += omega dt.
-Translation into a wall or box is blocked (the robot stops, rotation still allowed), so a robot
-never passes through an obstacle.
+Translation into a wall or box is blocked, rotation still allowed, so a robot never passes
+through an obstacle (spec §8: "stop or slide"). ``collision="stop"``: a step that would overlap
+an obstacle is refused and the robot stays put; ``"slide"``: the robot keeps the tangential part
+of the step (pushed out along the contact normal, :func:`geometry.slide`), as a body driving
+obliquely into a frictionless wall would.
 """
 
 from __future__ import annotations
@@ -32,6 +35,7 @@ class KinematicBody:
     start: tuple[float, float, float]  # x, y (m), heading (deg)
     dt: float
     body_radius: float
+    collision: str = "slide"  # "slide" | "stop"
 
     def init(self, key=None) -> KinState:
         x, y, h = self.start
@@ -46,8 +50,12 @@ class KinematicBody:
         om = -params.turn_rate * u * go
         nx = state.x + v * jnp.cos(state.psi) * self.dt
         ny = state.y + v * jnp.sin(state.psi) * self.dt
+        psi = state.psi + om * self.dt
+        if self.collision == "slide":
+            sx, sy = geometry.slide(self.obstacles, state.x, state.y, nx, ny, self.body_radius)
+            return KinState(sx, sy, psi)
         blocked = geometry.collides(self.obstacles, nx, ny, self.body_radius)
-        return KinState(jnp.where(blocked, state.x, nx), jnp.where(blocked, state.y, ny), state.psi + om * self.dt)
+        return KinState(jnp.where(blocked, state.x, nx), jnp.where(blocked, state.y, ny), psi)
 
     def pose(self, state: KinState):
         return state.x, state.y, state.psi
