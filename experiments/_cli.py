@@ -68,3 +68,14 @@ def run_guarded(fn) -> int:
             print(f"error: {_one_line(e)}", file=sys.stderr)
             return 2
         raise
+
+
+def write_json_report(path, obj) -> None:
+    """Write a benchmark/study report as JSON (if a path was given) and say where."""
+    if not path:
+        return
+    import json
+
+    with open(path, "w") as f:
+        json.dump(obj, f, indent=1, default=float)
+    print(f"wrote {path}")

@@ -24,7 +24,6 @@ Runs unchanged on CPU and GPU (JAX picks the default backend).
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import os
 import platform
@@ -371,7 +370,7 @@ def main(argv=None) -> int:
     ap.add_argument("--json", default=None, metavar="OUT", help="write the results as JSON")
     args = ap.parse_args(argv)
 
-    from experiments._cli import parse_sets, run_guarded
+    from experiments._cli import parse_sets, run_guarded, write_json_report
 
     def run() -> int:
         from experiments._cli import fail
@@ -412,10 +411,7 @@ def main(argv=None) -> int:
             print("  statistics call (run_study) ...", file=sys.stderr, flush=True)
             out["stats"] = bench_stats(args.experiment, sets, args.seeds_stats, args.physics)
         print_table(out)
-        if args.json:
-            with open(args.json, "w") as f:
-                json.dump(out, f, indent=1, default=float)
-            print(f"wrote {args.json}")
+        write_json_report(args.json, out)
         return 0
 
     return run_guarded(run)

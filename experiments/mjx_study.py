@@ -14,7 +14,6 @@ bounded by its slowest seed's sequential control steps; use the per-step cost to
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import time
 
@@ -51,7 +50,7 @@ def main(argv=None) -> int:
     ap.add_argument("--json", default=None, metavar="OUT")
     args = ap.parse_args(argv)
 
-    from experiments._cli import fail, parse_sets, run_guarded
+    from experiments._cli import fail, parse_sets, run_guarded, write_json_report
 
     def run() -> int:
         from lmnav import experiment
@@ -80,10 +79,7 @@ def main(argv=None) -> int:
               f"converged {out['converged']}/{out['seeds']}")
         for i, t in enumerate(out["test_phases_reached"]):
             print(f"  seed {i}: {out['epochs'][i]} trials, test phases reached {t}, w1 {out['w1'][i]:.3f}")
-        if args.json:
-            with open(args.json, "w") as f:
-                json.dump(out, f, indent=1, default=float)
-            print(f"wrote {args.json}")
+        write_json_report(args.json, out)
         return 0
 
     return run_guarded(run)
