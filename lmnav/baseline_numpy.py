@@ -364,7 +364,8 @@ class NumpyAgent:
         self.diverged = self.diverged or not bool(np.all(np.isfinite(self.w)))
         self.trial_gated = self.trial_samples = 0
         self.bearing = np.where(self.reset_mask, F32(0), self.bearing)
-        self.dist_f = np.zeros_like(self.dist_f)
+        if self.static.distance_filter_reset:
+            self.dist_f = np.zeros_like(self.dist_f)
         self.rays = np.zeros_like(self.rays)
 
     def _sense(self, u_noise):

@@ -112,6 +112,7 @@ class SensorsCfg:
     ray_filter: float = _f(lo=0.0, hi=1.0)
     component_filter: float = _f(0.0, lo=0.0, hi=1.0, doc="AMOS body-frame component low-pass")
     distance_filter: float = _f(0.0, lo=0.0, hi=1.0, doc="low-pass gain of the d~ signal")
+    distance_filter_reset: bool = _f(True, doc="zero d~ at every trial start (spec §1.10 does not list it)")
 
 
 @dataclass(frozen=True, kw_only=True)

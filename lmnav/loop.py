@@ -281,7 +281,8 @@ class _Kernel:
             converged=tk.converged | conv_now, trials=jnp.where(conv_now & ~tk.converged, new_epoch, tk.trials),
             diverged=tk.diverged | ~jnp.all(jnp.isfinite(w)) | ~jnp.isfinite(ag.ico.w1) | ~jnp.isfinite(ag.v_prev),
             trial_gated=z, trial_samples=z)
-        new = LoopState(key=key, body=s.body, sensors=sensors_mod.reset_trial(s.sensors, self.reset_mask),
+        new = LoopState(key=key, body=s.body, sensors=sensors_mod.reset_trial(s.sensors, self.reset_mask,
+                                                                               st.distance_filter_reset),
                         agent=agent, task=task, hist=h)
         new = _tree_where(rp, new, s)
         return new.replace(hist=hist)

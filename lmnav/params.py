@@ -123,6 +123,7 @@ class Static:
     dt: float
     body_radius: float
     collision: str  # "stop" | "slide"
+    distance_filter_reset: bool  # zero d~ at each trial start
     control_interval: int
     reward_steps: int
     phase_timeout: int
@@ -185,6 +186,7 @@ def static_from_config(cfg: Config) -> Static:
         dt=cfg.robot.dt,
         body_radius=cfg.robot.body_radius,
         collision=cfg.robot.collision,
+        distance_filter_reset=cfg.sensors.distance_filter_reset,
         control_interval=cfg.robot.control_interval,
         reward_steps=cfg.reward.steps,
         phase_timeout=cfg.reward.phase_timeout,

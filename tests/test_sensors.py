@@ -68,6 +68,9 @@ def test_amos_filter_chain():
     r = sensors.reset_trial(s1, jnp.ones(8, bool))
     np.testing.assert_allclose(r.comp, s1.comp)  # components carry over
     assert float(r.dist_f[0]) == 0.0 and float(r.bearing[0]) == 0.0
+    # sensors.distance_filter_reset=false: d~ carries over like the components
+    k = sensors.reset_trial(s1, jnp.ones(8, bool), reset_distance=False)
+    assert float(k.dist_f[0]) == pytest.approx(0.1 * 0.1 * 0.5, rel=1e-5) and float(k.rays[0]) == 0.0
 
 
 def test_noise_is_ar1_with_spec_scale():

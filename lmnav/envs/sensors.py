@@ -87,11 +87,11 @@ def update(state: SensorState, raw, ray_values, u_noise, groups, p, kind: str):
     return new, Observation(theta=bearing, theta_raw=theta, d=d, d_f=dist_f, rays=rays)
 
 
-def reset_trial(state: SensorState, bearing_reset_mask) -> SensorState:
-    """Per-trial resets: ray low-passes, d~, and the bearings whose mask is True (spec §1.10).
-    Noise and the AMOS component low-passes carry over."""
+def reset_trial(state: SensorState, bearing_reset_mask, reset_distance: bool = True) -> SensorState:
+    """Per-trial resets: ray low-passes, the bearings whose mask is True (spec §1.10) and, with
+    ``reset_distance``, d~. Noise and the AMOS component low-passes carry over."""
     return state.replace(
         bearing=jnp.where(bearing_reset_mask, 0.0, state.bearing),
-        dist_f=jnp.zeros_like(state.dist_f),
+        dist_f=jnp.zeros_like(state.dist_f) if reset_distance else state.dist_f,
         rays=jnp.zeros_like(state.rays),
     )
