@@ -134,19 +134,23 @@ def cast_rays(boxes, origins, dirs, ranges):
     return np.minimum(np.min(t, axis=1), ranges)
 
 
-def collides(boxes, px, py, radius: float) -> bool:
+def _offsets(boxes, px, py):
+    """Offset of (px, py) from each box's closest point, in the box frame (zero inside)."""
     c, h, cs, sn = boxes
     lx, ly = _to_local(c, cs, sn, px, py)
-    qx, qy = np.clip(lx, -h[:, 0], h[:, 0]), np.clip(ly, -h[:, 1], h[:, 1])
-    return bool(np.any(np.square(lx - qx) + np.square(ly - qy) < F32(radius * radius)))
+    return lx - np.clip(lx, -h[:, 0], h[:, 0]), ly - np.clip(ly, -h[:, 1], h[:, 1])
+
+
+def collides(boxes, px, py, radius: float) -> bool:
+    dx, dy = _offsets(boxes, px, py)
+    return bool(np.any(np.square(dx) + np.square(dy) < F32(radius * radius)))
 
 
 def slide(boxes, x0, y0, x1, y1, radius: float):
     """Push (x1, y1) out of every overlapped box along its contact normal; stay at (x0, y0) if the
     result still overlaps (lmnav.envs.geometry.slide)."""
-    c, h, cs, sn = boxes
-    lx, ly = _to_local(c, cs, sn, x1, y1)
-    dx, dy = lx - np.clip(lx, -h[:, 0], h[:, 0]), ly - np.clip(ly, -h[:, 1], h[:, 1])
+    _, _, cs, sn = boxes
+    dx, dy = _offsets(boxes, x1, y1)
     dist = np.sqrt(dx * dx + dy * dy)
     safe = np.where(dist > F32(1e-9), dist, F32(1.0))
     pen = np.where(dist < F32(radius), F32(radius) * F32(1.0 + 1e-4) - dist, F32(0.0))

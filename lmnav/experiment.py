@@ -117,8 +117,8 @@ def concat_batches(batches: list[Batch]) -> Batch:
     names = [n for b in batches for n in b.condition_names]
     if len(set(names)) != len(names):
         raise ConfigError(f"concat_batches: repeated condition names {names}")
-    return Batch(static, _concat_params([b.params for b in batches]), jnp.concatenate([b.keys for b in batches]), [c for b in batches for c in b.conditions],
-                 [s for b in batches for s in b.seeds], names)
+    return Batch(static, _concat_params([b.params for b in batches]), jnp.concatenate([b.keys for b in batches]),
+                 [c for b in batches for c in b.conditions], [s for b in batches for s in b.seeds], names)
 
 
 def device_name() -> str:

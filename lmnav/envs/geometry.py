@@ -86,12 +86,18 @@ def cast_rays(obs: Obstacles, origins, dirs, ranges):
     return jnp.minimum(jnp.min(t, axis=1), ranges)
 
 
-def collides(obs: Obstacles, px, py, radius):
-    """True if a disc of ``radius`` at (px, py) overlaps any obstacle."""
+def _offsets(obs: Obstacles, px, py):
+    """Per obstacle: the offset (dx, dy) of (px, py) from its closest point, in the obstacle's
+    frame (zero inside it), with the obstacle's (cos, sin) yaw for turning it back to the world."""
     c, h, cs, sn = obs.arrays(jnp.asarray(px).dtype)
     lx, ly = _to_local(c, cs, sn, px, py)
-    qx, qy = jnp.clip(lx, -h[:, 0], h[:, 0]), jnp.clip(ly, -h[:, 1], h[:, 1])
-    return jnp.any(jnp.square(lx - qx) + jnp.square(ly - qy) < radius * radius)
+    return lx - jnp.clip(lx, -h[:, 0], h[:, 0]), ly - jnp.clip(ly, -h[:, 1], h[:, 1]), cs, sn
+
+
+def collides(obs: Obstacles, px, py, radius):
+    """True if a disc of ``radius`` at (px, py) overlaps any obstacle."""
+    dx, dy, _, _ = _offsets(obs, px, py)
+    return jnp.any(jnp.square(dx) + jnp.square(dy) < radius * radius)
 
 
 def slide(obs: Obstacles, x0, y0, x1, y1, radius):
@@ -101,10 +107,7 @@ def slide(obs: Obstacles, x0, y0, x1, y1, radius):
     position still overlaps something (a corner between two obstacles, or a centre inside a
     box), the disc stays at (x0, y0). A free step is returned unchanged.
     """
-    c, h, cs, sn = obs.arrays(jnp.asarray(x1).dtype)
-    lx, ly = _to_local(c, cs, sn, x1, y1)
-    dx = lx - jnp.clip(lx, -h[:, 0], h[:, 0])
-    dy = ly - jnp.clip(ly, -h[:, 1], h[:, 1])
+    dx, dy, cs, sn = _offsets(obs, x1, y1)
     dist = jnp.sqrt(dx * dx + dy * dy)
     safe = jnp.where(dist > 1e-9, dist, 1.0)
     pen = jnp.where(dist < radius, radius * (1.0 + 1e-4) - dist, 0.0)

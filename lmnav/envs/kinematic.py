@@ -35,7 +35,7 @@ class KinematicBody:
     start: tuple[float, float, float]  # x, y (m), heading (deg)
     dt: float
     body_radius: float
-    collision: str = "slide"  # "slide" | "stop"
+    collision: str  # "slide" | "stop"
 
     def init(self, key=None) -> KinState:
         x, y, h = self.start
