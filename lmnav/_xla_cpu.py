@@ -16,13 +16,28 @@ lmnav calls it on import; set ``LMNAV_ROLLED_THREEFRY=1`` to keep JAX's default.
 private JAX module: if that moves, it does nothing and returns False.
 
 2. Compile options. :func:`compile` compiles a ``jax.jit(...).lower(...)`` result with
-:data:`CPU_COMPILE_OPTIONS` when the target is the CPU. Today that switches off XLA:CPU's YNNPACK
-fusions for this one program: they take the small (lanes x window) reductions of the RBF
-readout away from XLA's own fused loops, which on the 2-core CPU made the Exp. 1 step at 60
-lanes 130 us instead of 92 us. The option is per compilation (nothing global changes); a jaxlib
-that does not know it gets a plain compile. Set ``LMNAV_PLAIN_COMPILE=1`` to turn it off.
-Compiling with other options can change float rounding, so results are a function of (key,
-batch layout, device, these options).
+:data:`CPU_COMPILE_OPTIONS` when the target is the CPU. The options are per compilation (nothing
+global changes); a jaxlib that does not know them gets a plain compile (and
+:func:`layout_independent` then returns False). Set ``LMNAV_PLAIN_COMPILE=1`` to turn them off.
+
+* ``xla_cpu_use_fusion_emitters: False`` (reproducibility). XLA:CPU's newer fusion emitters
+  vectorise a fused loop over the flattened array and compute its tail (the elements after the
+  last full vector) with code that rounds differently from the vector body. A lane's numbers
+  then depended on where it sat in the batch: on the 2-core AVX-512 CPU, one Exp. 2 seed gave
+  one result in lanes 0-47 of a 60-lane batch and another in lanes 48-59 or in any batch narrower
+  than 16, and a learning run amplifies such last-bit differences into another trajectory
+  (that seed hit the epoch cap in the 60-lane call and converged after 441 trials in a 3-lane
+  batch). With the classic emitters a lane's arithmetic is the same at every batch width >= 2
+  and every position (``tests/test_xla_cpu.py``), so a seed's result depends on its key only,
+  not on the other seeds of the call. Measured cost per control step, Exp. 1/2/3 at 60 lanes:
+  117.8/140.9/163.4 us against 108.6/120.7/147.0 us; at 2 lanes 12.2/13.4/12.9 against
+  11.8/14.3/8.0 us. A batch of one lane is still compiled differently (see ``experiment._bucket``).
+* ``xla_cpu_experimental_ynn_fusion_type: ""`` (speed) switches off the YNNPACK fusions: they take
+  the small (lanes x window) reductions of the RBF readout away from XLA's own fused loops, which
+  on the 2-core CPU made the Exp. 1 step at 60 lanes 130 us instead of 92 us.
+
+On the CPU, results are then a function of (key, device, these options): the same key gives the
+same bits whatever else runs in its batch (width >= 2).
 """
 
 from __future__ import annotations
@@ -31,7 +46,7 @@ import os
 
 import jax
 
-CPU_COMPILE_OPTIONS = {"xla_cpu_experimental_ynn_fusion_type": ""}
+CPU_COMPILE_OPTIONS = {"xla_cpu_experimental_ynn_fusion_type": "", "xla_cpu_use_fusion_emitters": False}
 _done = False
 _options_ok: bool | None = None
 
@@ -50,6 +65,12 @@ def compile(lowered):
                 raise
             _options_ok = False
     return lowered.compile()
+
+
+def layout_independent() -> bool:
+    """True once a CPU compilation has used :data:`CPU_COMPILE_OPTIONS` (lane results independent of
+    the batch layout); False after a fallback to a plain compile or before any compilation."""
+    return bool(_options_ok)
 
 
 def _register_threefry_cpu_rule(name: str) -> bool:

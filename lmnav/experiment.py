@@ -151,8 +151,9 @@ def progress_summary(s: loop.LoopState, static: Static) -> dict:
 def _bucket(n: int, full: int) -> int:
     """Batch width for n running lanes: the next power of two, at least 2, at most the full width.
 
-    On XLA:CPU a lane's arithmetic is bit-identical at every batch width >= 2 but not at width 1
-    (the loop body is vectorised differently), so never narrowing below 2 keeps each seed's
+    On XLA:CPU, compiled with ``lmnav._xla_cpu.CPU_COMPILE_OPTIONS``, a lane's arithmetic is
+    bit-identical at every batch width >= 2 and every position in the batch, but not at width 1
+    (a batch of one is compiled differently), so never narrowing below 2 keeps each seed's
     result independent of the chunk size and of which seeds share its batch.
     """
     w = 2

@@ -4,7 +4,7 @@ Used by ``python -m experiments.stats``; importable for notebooks::
 
     res = run_with_checkpoints(cfg, seeds=4, chunk_steps=20_000, checkpoint_dir="ck")
     print(report(cfg, res))
-    write_outputs(cfg, res, "out")      # stats.json, trials.csv, policies/, figures
+    write_outputs(cfg, res, "out")      # stats.json, trials.csv, tests.csv, policies/, figures
 
 Checkpoints (``checkpoint_dir``): the whole batched loop state is saved after every chunk with
 orbax (``lmnav.io.checkpoint``: per-leaf sha256, no pickle), the newest ``keep`` are kept. Each
@@ -12,9 +12,9 @@ carries the study identity (config, seeds, base seed, physics, conditions) as a 
 the chunk size. ``resume=True`` restores the newest one and continues; the per-lane results are
 then bitwise those of an uninterrupted run with the same chunk size: ``run_study`` picks the
 batch width of each chunk (lane compaction) from the state at the chunk boundary only, and the
-saved state is that state, bit for bit. The chunk size must match because the arithmetic of a
-lane is not bitwise independent of the batch width it runs in (XLA vectorises differently), so a
-different chunk size (a different width schedule) gives results that differ in the last bits.
+saved state is that state, bit for bit. On the CPU a lane's arithmetic does not depend on the
+batch width (>= 2) it runs in (``lmnav._xla_cpu``); on other devices that is not guaranteed, so
+the chunk size (hence the width schedule) of a resumed run must match.
 
 Divergence: the loop stops a lane whose weights become non-finite (``task.diverged``); in
 addition any lane whose final weights or ICO weight are non-finite is reported as diverged here.
@@ -37,7 +37,7 @@ from typing import Callable, Optional
 import jax
 import numpy as np
 
-from lmnav import experiment, loop
+from lmnav import _xla_cpu, experiment, loop
 from lmnav.config import Config, config_to_dict
 from lmnav.experiment import StudyResult
 
@@ -366,6 +366,48 @@ def speedup(summ: dict) -> Optional[float]:
     return float(b / a) if a and b else None
 
 
+def test_progress(res: StudyResult, lane: int, first_epoch: int = 0) -> list[tuple[int, int, int]]:
+    """(E, phases reached, control steps) of every test trial a lane ran, in order (E = the
+    epoch counter of the test trial; first_epoch: the config's learning.first_epoch)."""
+    h = res.history
+    n = int(res.epochs[lane])
+    idx = np.flatnonzero(np.asarray(h["test"][lane][:n]))
+    return [(int(i) + first_epoch, int(h["reached"][lane][i]), int(h["steps"][lane][i])) for i in idx]
+
+
+def stuck_phase(tests: list[tuple[int, int, int]], last: int = 20) -> Optional[dict]:
+    """Where a censored run's greedy policy stopped: the phase most of its last ``last`` test
+    trials ended in, and the first test after which no test got further (None without tests)."""
+    if not tests:
+        return None
+    tail = [r for _, r, _ in tests[-last:]]
+    phase = int(np.bincount(tail).argmax())
+    since = len(tests)
+    while since > 0 and tests[since - 1][1] <= phase:
+        since -= 1
+    return {"phase": phase, "tests_ending_there": sum(r == phase for r in tail), "of_last": len(tail),
+            "no_test_further_since_trial": tests[since][0] if since < len(tests) else None,
+            "first_test_trial": tests[0][0]}
+
+
+def censored_detail(cfg: Config, res: StudyResult) -> dict:
+    """Per condition: for each seed that hit the epoch cap, where its test trials stopped."""
+    seq = list(cfg.arena.sequence)
+    first = cfg.learning.first_epoch
+    out = {}
+    for c in res.condition_names:
+        rows = []
+        for i in res.lanes_of(c):
+            if res.trials[i] is not None or res.diverged[i]:
+                continue
+            sp = stuck_phase(test_progress(res, i, first))
+            if sp is not None:
+                sp["target"] = seq[sp["phase"]] if sp["phase"] < len(seq) else "final goal reached"
+            rows.append({"seed": int(res.seeds[i]), **(sp or {})})
+        out[c] = rows
+    return out
+
+
 def _seed_list(seeds) -> str:
     return ", ".join(str(s) for s in seeds[:20]) + (f", ... ({len(seeds)} in all)" if len(seeds) > 20 else "")
 
@@ -374,6 +416,7 @@ def report(cfg: Config, res: StudyResult) -> str:
     from lmnav.io.results import format_table
 
     summ = condition_summaries(res)
+    censored = censored_detail(cfg, res) if res.history else {}
     drop = ("trials", "diverged_seeds", "capped_seeds")
     text = [f"{cfg.name} ({res.physics}): {len(res.trials)} runs in one batched call on {res.device}",
             format_table({k: {kk: vv for kk, vv in v.items() if kk not in drop} for k, v in summ.items()},
@@ -388,6 +431,17 @@ def report(cfg: Config, res: StudyResult) -> str:
         am = "-" if s["actor_absmax_median"] is None else f"{s['actor_absmax_median']:.3f}"
         text.append(f"{c}: converged {s['converged']}/{s['n']}, hit the epoch cap {len(s['capped_seeds'])}, "
                     f"diverged {s['diverged']}; mean final w1 {w1}, median max|w_A| {am}")
+        for row in censored.get(c, []):
+            if "phase" in row:
+                since = row["no_test_further_since_trial"]
+                if since is None:
+                    tail = ""
+                elif since == row["first_test_trial"]:
+                    tail = "; no test ever got further"
+                else:
+                    tail = f"; no test got further since trial {since}"
+                text.append(f"  epoch cap, seed {row['seed']}: {row['tests_ending_there']} of its last {row['of_last']} "
+                            f"test trials ended in phase {row['phase']} (before {row['target']}){tail}")
         if s["diverged_seeds"]:
             text.append(f"  DIVERGED (non-finite weights; stopped, not counted as converged): seeds "
                         f"{_seed_list(s['diverged_seeds'])}")
@@ -407,6 +461,7 @@ def stats_payload(cfg: Config, res: StudyResult) -> dict:
         "experiment": cfg.name, "physics": res.physics, "seeds": len(res.lanes_of(res.condition_names[0])),
         "seed": res.extra.get("seed", 0), "wall_s": res.wall_s, "compile_s": res.compile_s, "device": res.device,
         "conditions": {c: {k: s[k] for k in keys} for c, s in summ.items()},
+        "censored": censored_detail(cfg, res) if res.history else {},
         "speedup": speedup(summ),
         "paper": {k: dataclasses.asdict(v) for k, v in cfg.paper},
         "authors": {k: dataclasses.asdict(v) for k, v in cfg.authors},
@@ -415,6 +470,21 @@ def stats_payload(cfg: Config, res: StudyResult) -> dict:
         if k in res.extra:
             out[k] = res.extra[k]
     return out
+
+
+TESTS_FILE = "tests.csv"
+
+
+def tests_csv_text(cfg: Config, res: StudyResult) -> str:
+    """tests.csv: one row per test trial of every lane: seed, condition, trial (E), phases reached,
+    control steps (how far each seed's greedy policy got over the run)."""
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(("seed", "condition", "trial", "reached", "steps"))
+    for i, (sd, c) in enumerate(zip(res.seeds, res.conditions)):
+        for e, r, n in test_progress(res, i, cfg.learning.first_epoch):
+            w.writerow([sd, c, e, r, n])
+    return buf.getvalue()
 
 
 def trials_csv_text(res: StudyResult) -> str:
@@ -449,7 +519,7 @@ def policies_meta(cfg: Config, res: StudyResult) -> dict:
 
 def write_outputs(cfg: Config, res: StudyResult, out: Path, figures: bool = True, body=None,
                   log: Optional[Callable[[str], None]] = None) -> list[Path]:
-    """stats.json, trials.csv, policies/ (weights + centre0 of every lane), and the figures.
+    """stats.json, trials.csv, tests.csv, policies/ (weights + centre0 of every lane), figures.
 
     Every file is written atomically (temporary file + rename; orbax commits its directories
     the same way). stats.json is written first and rewritten with the trace check after the
@@ -462,6 +532,7 @@ def write_outputs(cfg: Config, res: StudyResult, out: Path, figures: bool = True
     out.mkdir(parents=True, exist_ok=True)
     files = [rio.write_stats(out, stats_payload(cfg, res))]
     files.append(rio.atomic_write_text(out / rio.TRIALS_FILE, trials_csv_text(res)))
+    files.append(rio.atomic_write_text(out / TESTS_FILE, tests_csv_text(cfg, res)))
     files.append(ckpt.save_policies(out / "policies", res.weights, policies_meta(cfg, res)))
     if figures:
         files.extend(write_figures(cfg, res, out, body=body, log=log))
@@ -489,11 +560,10 @@ def trace_lane(cfg: Config, res: StudyResult, lane: int, body=None):
     about one lane run.
 
     Bitwise replay: XLA compiles a batch of width 1 differently from a wider one (on CPU a lane's
-    arithmetic is bitwise the same at every width >= 2, but not at width 1), and the main run
-    narrows its batch to 1 once a single lane is left. So the lane is re-run as two copies
-    (batched arithmetic) for as many chunks as the main run ran at width >= 2, then alone at
-    width 1, following the width schedule of the main run (``res.extra['widths']``, kept across
-    resumes in the checkpoints). ``exact`` says whether that schedule was known; without it the
+    arithmetic is bitwise the same at every width >= 2, but not at width 1). So the lane is re-run
+    as two copies (batched arithmetic), compiled with the main run's options, for as many chunks
+    as the main run ran at width >= 2, then alone at width 1, following the width schedule of the
+    main run (``res.extra['widths']``, kept across resumes in the checkpoints). ``exact`` says whether that schedule was known; without it the
     lane runs alone from the start and may differ from the batched result in the last bits (and
     after many trials in its trial count).
     """
@@ -510,7 +580,14 @@ def trace_lane(cfg: Config, res: StudyResult, lane: int, body=None):
         s = jax.jit(loop.make_run(static, body, record_weights=True))(batch.keys[lane], p)
         return batch, s, int(s.task.epoch) - static.first_epoch, False
     vinit, chunk, _ = loop.make_batch(static, body, record_weights=True)
-    chunk = jax.jit(chunk)
+    chunk, compiled = jax.jit(chunk), {}
+
+    def run_chunk(s, p, k):  # compiled with the main run's options (lmnav._xla_cpu)
+        w = int(s.task.epoch.shape[0])
+        if w not in compiled:
+            compiled[w] = _xla_cpu.compile(chunk.lower(s, p, k))
+        return compiled[w](s, p, k)
+
     take = lambda tree, idx: jax.tree_util.tree_map(lambda a: a[np.asarray(idx)], tree)  # noqa: E731
     two = [lane, lane]
     s, p = jax.jit(vinit)(batch.keys[np.asarray(two)], take(batch.params, two)), take(batch.params, two)
@@ -520,7 +597,7 @@ def trace_lane(cfg: Config, res: StudyResult, lane: int, body=None):
         w = sched.pop(0) if sched else (1 if int(s.task.epoch.shape[0]) == 1 else 2)
         if w == 1 and int(s.task.epoch.shape[0]) == 2:
             s, p = take(s, [0]), take(p, [0])
-        s = chunk(s, p, k)
+        s = run_chunk(s, p, k)
     s = jax.tree_util.tree_map(lambda a: a[0], s)
     return batch, s, int(s.task.epoch) - static.first_epoch, True
 

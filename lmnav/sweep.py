@@ -40,7 +40,8 @@ Floating point: a lane's trajectory is independent of the other lanes, but XLA m
 differently for different (per-device) batch widths, so final weights may differ at ~1e-6 from a
 run with another width. ``tests/test_sweep.py`` therefore asserts trial-level equality (trials,
 steps and phases reached per trial) and allclose weights against separate runs and against the
-sharded run; on jax 0.10.2 CPU the weights were in fact bit-identical in those comparisons.
+sharded run. On the CPU, compiled with ``lmnav._xla_cpu.CPU_COMPILE_OPTIONS``, a lane's arithmetic
+is in fact bit-identical at every width >= 2 (``tests/test_xla_cpu.py``).
 
 Multi-host: call ``jax.distributed.initialize()`` before the sweep in every process; then
 ``jax.devices()`` spans the hosts and every process runs the same ``sweep`` call. The global input

@@ -261,3 +261,54 @@ def test_condition_names_cannot_escape_the_output_directory(tmp_path):
     files = write_figures(cfg, res, out)
     assert files and all(Path(f).resolve().parent == out.resolve() for f in files)
     assert sorted(p.name for p in tmp_path.rglob("*") if p.is_file()) == [Path(f).name for f in files]
+
+
+# --------------------------------------------------------------------------------------------
+# Where censored seeds stopped (report, stats.json "censored", tests.csv)
+# --------------------------------------------------------------------------------------------
+
+
+def _fake_result(reached_per_trial, test_every=10, cap=60):
+    """A one-lane StudyResult whose history is hand-written: trials 0, 10, 20, ... are tests."""
+    from lmnav.experiment import StudyResult
+
+    n = len(reached_per_trial)
+    hist = {k: np.zeros((1, cap), np.int32) for k in ("steps", "reached")}
+    hist["test"] = np.zeros((1, cap), bool)
+    hist["reached"][0, :n] = reached_per_trial
+    hist["steps"][0, :n] = 100 + np.arange(n)
+    hist["test"][0, :n] = (np.arange(n) % test_every) == 0
+    return StudyResult(experiment="exp2", physics="kinematic", conditions=["with_ico"], seeds=[7],
+                       condition_names=["with_ico"], trials=[None], converged=np.array([False]),
+                       diverged=np.array([False]), epochs=np.array([n]), total_steps=np.array([1]),
+                       w1=np.zeros(1), weights=np.zeros((1, 2, 3)), history=hist, wall_s=0.0, compile_s=0.0,
+                       device="cpu")
+
+
+def test_stuck_phase_and_tests_csv_by_hand():
+    from lmnav import study
+    from lmnav.config import load_config
+
+    # tests (trials 0, 10, ..., 50) reach 0, 2, 3, 1, 1, 1: the last three end in phase 1 and no
+    # test got further after trial 30
+    reached = [0] * 60
+    for t, r in zip(range(0, 60, 10), (0, 2, 3, 1, 1, 1)):
+        reached[t] = r
+    res = _fake_result(reached)
+    tests = study.test_progress(res, 0)
+    assert tests == [(0, 0, 100), (10, 2, 110), (20, 3, 120), (30, 1, 130), (40, 1, 140), (50, 1, 150)]
+    sp = study.stuck_phase(tests, last=3)
+    assert sp == {"phase": 1, "tests_ending_there": 3, "of_last": 3, "no_test_further_since_trial": 30,
+                  "first_test_trial": 0}
+    assert study.stuck_phase(tests, last=6)["phase"] == 1  # mode of 0, 2, 3, 1, 1, 1
+    assert study.stuck_phase([]) is None
+    cfg = load_config("exp2")
+    det = study.censored_detail(cfg, res)["with_ico"]
+    assert det[0]["seed"] == 7 and det[0]["phase"] == 1 and det[0]["target"] == cfg.arena.sequence[1]
+    text = study.tests_csv_text(cfg, res).splitlines()
+    assert text[0] == "seed,condition,trial,reached,steps" and text[1:3] == ["7,with_ico,0,0,100", "7,with_ico,10,2,110"]
+    assert len(text) == 7
+    assert (f"test trials ended in phase 1 (before {cfg.arena.sequence[1]}); no test got further since trial 30"
+            in study.report(cfg, res))
+    never = _fake_result([1 if t % 10 == 0 else 0 for t in range(40)])  # every test ends in phase 1
+    assert "no test ever got further" in study.report(cfg, never)
