@@ -8,7 +8,8 @@ Floating point: XLA vectorises a batch differently for different (per-device) wi
 weights may differ at ~1e-6 between a 16-lane sweep and a 4-lane run. The tests therefore compare
 the trial-level results EXACTLY (trials, epochs, per-trial history ``hist.steps`` and
 ``hist.reached``, total control steps) and the weights (critic/actor w, final w1) with allclose.
-(On jax 0.10.2 CPU they were bit-identical in our runs; the test does not rely on that.)
+On the CPU, compiled with ``lmnav._xla_cpu.CPU_COMPILE_OPTIONS``, a lane's arithmetic does not depend
+on the batch, so the separate CPU runs here are compiled the same way and also compared bitwise.
 """
 
 import json
@@ -23,7 +24,7 @@ import jax
 import numpy as np
 import pytest
 
-from lmnav import experiment, loop
+from lmnav import _xla_cpu, experiment, loop
 from lmnav import sweep as sw
 from lmnav.config import ConfigError, apply_overrides, load_config
 
@@ -195,8 +196,8 @@ def test_sweep_equals_separate_batched_runs(cfg, swept):
         c = apply_overrides(cfg, [f"{k}={v}" for k, v in pt.items()])
         batch = experiment.prepare(c, SEEDS, 0, ["with_ico"])
         assert batch.static == sw.plan(cfg, GRID, SEEDS, condition="with_ico").static
-        if run is None:
-            run = jax.jit(loop.make_batch(batch.static)[2])
+        if run is None:  # compiled like the sweep's chunks (lmnav._xla_cpu): the same arithmetic
+            run = _xla_cpu.compile(jax.jit(loop.make_batch(batch.static)[2]).lower(batch.keys, batch.params))
         s = run(batch.keys, batch.params)
         conv, div = np.asarray(s.task.converged), np.asarray(s.task.diverged)
         one = _lane_results(np.where(conv & ~div, np.asarray(s.task.trials), -1), conv & ~div,
@@ -204,6 +205,8 @@ def test_sweep_equals_separate_batched_runs(cfg, swept):
                             s.agent.w, s.agent.ico.w1)
         parts = one if parts is None else {k: np.concatenate([parts[k], one[k]]) for k in one}
     _assert_same(_of_sweep(swept), parts)
+    # on the CPU a lane's arithmetic does not depend on the batch (lmnav._xla_cpu): bitwise equal
+    np.testing.assert_array_equal(_of_sweep(swept)["w"], parts["w"])
     # the configurations really differ (the sweep is not 4 copies of one run)
     assert len({float(x) for x in swept.table["w1_mean"]}) == 4
 
