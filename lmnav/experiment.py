@@ -135,6 +135,18 @@ class Runner:
         vinit, chunk, _ = loop.make_batch(static, body, record_weights)
         self.init = jax.jit(vinit)
         self.chunk = jax.jit(chunk)
+        self.compiled = {}  # batch width -> chunk compiled with lmnav._xla_cpu's options
+
+    def compiled_chunk(self, s, p, max_steps):
+        """The chunk compiled for the batch width of ``s`` (once per width, with
+        :func:`lmnav._xla_cpu.compile`, so every caller gets the same arithmetic)."""
+        width = int(s.task.epoch.shape[0])
+        if width not in self.compiled:
+            self.compiled[width] = _xla_cpu.compile(self.chunk.lower(s, p, max_steps))
+        return self.compiled[width]
+
+    def run_chunk(self, s, p, max_steps):
+        return self.compiled_chunk(s, p, max_steps)(s, p, max_steps)
 
     def done(self, s) -> np.ndarray:
         return np.asarray(loop.is_done(self.static, s))
@@ -198,26 +210,17 @@ def run_study(cfg: Config, seeds: Optional[int] = None, seed: int = 0, physics: 
     t0 = time.perf_counter()
     full = runner.init(batch.keys, batch.params) if state is None else state
     k = jnp.asarray(chunk_steps, jnp.int32)
-    compiled = {}
-
-    def compile_for(width, s, p):
-        if width not in compiled:
-            compiled[width] = _xla_cpu.compile(runner.chunk.lower(s, p, k))
-        return compiled[width]
-
-    def chunk_fn(width, s, p):
-        return compile_for(width, s, p)(s, p, k)
 
     done = runner.done(full)
     width = _bucket(int((~done).sum()), B) if compact else B
     idx = np.sort(np.concatenate([np.flatnonzero(~done), np.flatnonzero(done)])[:width]) if compact else np.arange(B)
     if not done.all():
-        compile_for(width, _take(full, idx), _take(batch.params, idx))  # compile before timing
+        runner.compiled_chunk(_take(full, idx), _take(batch.params, idx), k)  # compile before timing
     compile_s = time.perf_counter() - t0
     t1 = time.perf_counter()
     stopped = False
     while not done.all():
-        part = chunk_fn(width, _take(full, idx), _take(batch.params, idx))
+        part = runner.run_chunk(_take(full, idx), _take(batch.params, idx), k)
         full = _put(full, part, idx)
         jax.block_until_ready(full.task.epoch)
         done = runner.done(full)
@@ -237,7 +240,7 @@ def run_study(cfg: Config, seeds: Optional[int] = None, seed: int = 0, physics: 
     res.extra["stopped_early"] = stopped
     res.extra["seed"] = seed
     res.extra["state"] = full
-    res.extra["widths_compiled"] = sorted(compiled)
+    res.extra["widths_compiled"] = sorted(runner.compiled)
     return res
 
 

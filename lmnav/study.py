@@ -37,7 +37,7 @@ from typing import Callable, Optional
 import jax
 import numpy as np
 
-from lmnav import _xla_cpu, experiment, loop
+from lmnav import experiment, loop
 from lmnav.config import Config, config_to_dict
 from lmnav.experiment import StudyResult
 
@@ -391,7 +391,10 @@ def stuck_phase(tests: list[tuple[int, int, int]], last: int = 20) -> Optional[d
 
 
 def censored_detail(cfg: Config, res: StudyResult) -> dict:
-    """Per condition: for each seed that hit the epoch cap, where its test trials stopped."""
+    """Per condition: for each seed that hit the epoch cap, where its test trials stopped ({} for a
+    result without per-trial history)."""
+    if not res.history:
+        return {}
     seq = list(cfg.arena.sequence)
     first = cfg.learning.first_epoch
     out = {}
@@ -416,7 +419,7 @@ def report(cfg: Config, res: StudyResult) -> str:
     from lmnav.io.results import format_table
 
     summ = condition_summaries(res)
-    censored = censored_detail(cfg, res) if res.history else {}
+    censored = censored_detail(cfg, res)
     drop = ("trials", "diverged_seeds", "capped_seeds")
     text = [f"{cfg.name} ({res.physics}): {len(res.trials)} runs in one batched call on {res.device}",
             format_table({k: {kk: vv for kk, vv in v.items() if kk not in drop} for k, v in summ.items()},
@@ -461,7 +464,7 @@ def stats_payload(cfg: Config, res: StudyResult) -> dict:
         "experiment": cfg.name, "physics": res.physics, "seeds": len(res.lanes_of(res.condition_names[0])),
         "seed": res.extra.get("seed", 0), "wall_s": res.wall_s, "compile_s": res.compile_s, "device": res.device,
         "conditions": {c: {k: s[k] for k in keys} for c, s in summ.items()},
-        "censored": censored_detail(cfg, res) if res.history else {},
+        "censored": censored_detail(cfg, res),
         "speedup": speedup(summ),
         "paper": {k: dataclasses.asdict(v) for k, v in cfg.paper},
         "authors": {k: dataclasses.asdict(v) for k, v in cfg.authors},
@@ -563,9 +566,9 @@ def trace_lane(cfg: Config, res: StudyResult, lane: int, body=None):
     arithmetic is bitwise the same at every width >= 2, but not at width 1). So the lane is re-run
     as two copies (batched arithmetic), compiled with the main run's options, for as many chunks
     as the main run ran at width >= 2, then alone at width 1, following the width schedule of the
-    main run (``res.extra['widths']``, kept across resumes in the checkpoints). ``exact`` says whether that schedule was known; without it the
-    lane runs alone from the start and may differ from the batched result in the last bits (and
-    after many trials in its trial count).
+    main run (``res.extra['widths']``, kept across resumes in the checkpoints). ``exact`` says
+    whether that schedule was known; without it the lane runs alone from the start and may differ
+    from the batched result in the last bits (and after many trials in its trial count).
     """
     batch = experiment.prepare(cfg, len(res.lanes_of(res.condition_names[0])), res.extra.get("seed", 0),
                                res.condition_names)
@@ -579,25 +582,17 @@ def trace_lane(cfg: Config, res: StudyResult, lane: int, body=None):
         p = jax.tree_util.tree_map(lambda a: a[lane], batch.params)
         s = jax.jit(loop.make_run(static, body, record_weights=True))(batch.keys[lane], p)
         return batch, s, int(s.task.epoch) - static.first_epoch, False
-    vinit, chunk, _ = loop.make_batch(static, body, record_weights=True)
-    chunk, compiled = jax.jit(chunk), {}
-
-    def run_chunk(s, p, k):  # compiled with the main run's options (lmnav._xla_cpu)
-        w = int(s.task.epoch.shape[0])
-        if w not in compiled:
-            compiled[w] = _xla_cpu.compile(chunk.lower(s, p, k))
-        return compiled[w](s, p, k)
-
-    take = lambda tree, idx: jax.tree_util.tree_map(lambda a: a[np.asarray(idx)], tree)  # noqa: E731
-    two = [lane, lane]
-    s, p = jax.jit(vinit)(batch.keys[np.asarray(two)], take(batch.params, two)), take(batch.params, two)
+    runner = experiment.Runner(static, body, record_weights=True)  # the main run's compile options
+    take = experiment._take
+    two = np.asarray([lane, lane])
+    s, p = runner.init(batch.keys[two], take(batch.params, two)), take(batch.params, two)
     k = jax.numpy.asarray(chunk_steps, jax.numpy.int32)
     sched = list(widths)
-    while not bool(np.asarray(loop.is_done(static, s)).all()):
+    while not runner.done(s).all():
         w = sched.pop(0) if sched else (1 if int(s.task.epoch.shape[0]) == 1 else 2)
         if w == 1 and int(s.task.epoch.shape[0]) == 2:
-            s, p = take(s, [0]), take(p, [0])
-        s = run_chunk(s, p, k)
+            s, p = take(s, np.asarray([0])), take(p, np.asarray([0]))
+        s = runner.run_chunk(s, p, k)
     s = jax.tree_util.tree_map(lambda a: a[0], s)
     return batch, s, int(s.task.epoch) - static.first_epoch, True
 
