@@ -12,6 +12,8 @@ Variants (each a set of config overrides; see docs/fidelity.md):
   eq7             Eq. 7 instead of Eq. 10 (Exp. 2 only)
   no_threshold    no 0.01 activation threshold (dense RBF evaluation)
   batch / online  the frozen batch update vs per-sample updates
+  sequential      the batch update replayed in order against the weights being updated
+                  (learning.replay=sequential), the third reading of the trial-end update
 
 Variants whose static settings are equal (they change only traced values, e.g. ``no_ico``) run
 as one batch; a variant that changes a static setting (the grid, the exploration form, the update
@@ -43,6 +45,7 @@ def variants_for(cfg) -> dict:
         "no_threshold": ["learning.activation_threshold=0"],
         "batch": ["learning.update=batch"],
         "online": ["learning.update=online"],
+        "sequential": ["learning.update=batch", "learning.replay=sequential"],
     }
     if sd_inputs:
         out["no_sd"] = [f"__drop_input__={sd_inputs[0]}"]

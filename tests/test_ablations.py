@@ -56,3 +56,19 @@ def test_seed_ranges_merge_to_the_full_run(full, tmp_path):
 def test_bad_seed_range(capsys):
     assert ablations.main(["exp1", "--seed-range", "3:1", "--only", "code"]) == 2
     assert "--seed-range" in capsys.readouterr().err
+
+
+def test_sequential_variant_is_the_in_order_batch_replay():
+    from lmnav.config import config_to_dict, load_config
+
+    for name, default_update in (("exp1", "online"), ("exp2", "batch")):
+        base = load_config(name)
+        cond = base.conditions[0][0]
+        allv = ablations.variants_for(base)
+        seq = ablations.variant_config(base, allv["sequential"], cond).learning
+        assert (seq.update, seq.replay) == ("batch", "sequential")
+        code = ablations.variant_config(base, allv["code"], cond)
+        assert (code.learning.update, code.learning.replay) == (default_update, "frozen_sum")
+        # in Exp. 2 the `batch` variant is the default itself (run once), `sequential` is not
+        batch = ablations.variant_config(base, allv["batch"], cond)
+        assert (config_to_dict(batch) == config_to_dict(code)) == (default_update == "batch")
