@@ -468,6 +468,7 @@ def stats_payload(cfg: Config, res: StudyResult) -> dict:
         "speedup": speedup(summ),
         "paper": {k: dataclasses.asdict(v) for k, v in cfg.paper},
         "authors": {k: dataclasses.asdict(v) for k, v in cfg.authors},
+        "config": config_to_dict(cfg),  # the study's whole config, --set overrides included
     }
     for k in ("chunk_steps", "chunks", "resumed_from_chunk", "elapsed_total_s", "fingerprint", "trace"):
         if k in res.extra:

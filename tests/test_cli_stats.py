@@ -92,7 +92,9 @@ def test_diverged_seeds_are_reported_and_never_converged(env, tmp_path):
     assert r.returncode == 0, r.stderr
     assert "trials min/med/max" not in r.stderr  # --quiet
     assert "DIVERGED" in r.stdout and "seeds 0, 1" in r.stdout
-    s = json.loads((out / "stats.json").read_text())["conditions"]["with_ico"]
+    payload = json.loads((out / "stats.json").read_text())
+    assert payload["config"]["learning"]["actor_lr"] == 1e30  # the --set override is on record
+    s = payload["conditions"]["with_ico"]
     assert s["diverged"] == 2 and s["diverged_seeds"] == [0, 1]
     assert s["converged"] == 0 and s["trials"] == [None, None] and s["mean"] is None
     rows = read_trials_csv(out)
