@@ -46,6 +46,12 @@ robot:
   start: [6.5, -5.0, 90]
   body_radius: 0.3
   control_interval: 10
+  # A hexapod walking obliquely into a wall is turned to face it (its wall-side front legs are
+  # blocked); it does not slide along. Measured on the MJX AMOS model (lmnav/envs/mjx_amos.py):
+  # `python -m experiments.contact_turn exp3` fits psi' = c sin(phi) towards the wall normal,
+  # c = 0.090 rad/s, heading rms 6.7 deg over start headings 100-165 deg (docs/fidelity.md,
+  # "robot.contact_turn_rate"). 0 = the plain slide of the previous default.
+  contact_turn_rate: 0.09
 
 sensors:
   component_filter: 0.9       # never reset

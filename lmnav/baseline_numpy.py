@@ -160,6 +160,22 @@ def slide(boxes, x0, y0, x1, y1, radius: float):
     return (px, py) if not collides(boxes, px, py, radius) else (F32(x0), F32(y0))
 
 
+def inward_normal(boxes, px, py, radius: float):
+    """Unit direction into the overlapped boxes and whether any is overlapped
+    (lmnav.envs.geometry.inward_normal)."""
+    _, _, cs, sn = boxes
+    dx, dy = _offsets(boxes, px, py)
+    dist = np.sqrt(dx * dx + dy * dy)
+    over = dist < F32(radius)
+    safe = np.where(dist > F32(1e-9), dist, F32(1.0))
+    ux, uy = np.where(over, -dx / safe, F32(0.0)), np.where(over, -dy / safe, F32(0.0))
+    wx, wy = F32(np.sum(cs * ux - sn * uy)), F32(np.sum(sn * ux + cs * uy))
+    norm = F32(np.sqrt(wx * wx + wy * wy))
+    if not norm > F32(1e-9):
+        return F32(0.0), F32(0.0), False
+    return F32(wx / norm), F32(wy / norm), True
+
+
 # --------------------------------------------------------------------------------------------
 # RBF network (lmnav.rbf.features, dense)
 # --------------------------------------------------------------------------------------------
@@ -576,11 +592,17 @@ class NumpyAgent:
         om = -p["turn_rate"] * u * go
         nx = self.x + v * np.cos(self.psi) * F32(st.dt)
         ny = self.y + v * np.sin(self.psi) * F32(st.dt)
+        psi = F32(self.psi + om * F32(st.dt))
+        if st.contact_turn:
+            wx, wy, touching = inward_normal(self.boxes, nx, ny, st.body_radius)
+            if touching:
+                sin_phi = F32(np.cos(self.psi) * wy - np.sin(self.psi) * wx)
+                psi = F32(psi + p["contact_turn_rate"] * sin_phi * go * F32(st.dt))
         if st.collision == "slide":
             self.x, self.y = slide(self.boxes, self.x, self.y, nx, ny, st.body_radius)
         elif not collides(self.boxes, nx, ny, st.body_radius):
             self.x, self.y = F32(nx), F32(ny)
-        self.psi = F32(self.psi + om * F32(st.dt))
+        self.psi = psi
 
 
 def _gaussian12(rng: np.random.Generator):

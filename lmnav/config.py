@@ -101,6 +101,12 @@ class RobotCfg:
     body_radius: float = _f(0.5, lo=0.0, lo_open=True, doc="collision radius (m)")
     collision: str = _f("slide", choices=("stop", "slide"),
                         doc="a step into a wall/box: slide (keep the tangential part) or stop (stay put)")
+    contact_turn_rate: float = _f(0.0, lo=0.0, hi=10.0,
+                                  doc="kinematic backend: while a step pushes into a wall/box, the heading also "
+                                      "turns towards the obstacle at this rate (rad/s) times sin(angle between "
+                                      "heading and the inward contact normal); 0 = none (AMOS: 0.09, fitted to the "
+                                      "MJX hexapod, which turns to face a wall it walks into: "
+                                      "python -m experiments.contact_turn exp3)")
     control_interval: int = _f(1, lo=1, hi=100, doc="physics steps of 0.01 s per control step")
     noise: float = _f(0.05, lo=0.0, hi=1.0, doc="colored uniform sensor-noise strength")
     noise_coef: float = _f(0.9, lo=0.0, hi=1.0, doc="AR(1) coefficient of the sensor noise")

@@ -156,7 +156,8 @@ def test_geometry_and_features_match():
         idx, phi = rbf.window_features(st.grid, xin, c0)
         coll = geometry.collides(st.obstacles, x, y, st.body_radius)
         slid = geometry.slide(st.obstacles, x, y, x + 0.05 * jnp.cos(psi), y + 0.05 * jnp.sin(psi), st.body_radius)
-        return o, d, hits, coll, jnp.stack(slid), idx, phi
+        wx, wy, touch = geometry.inward_normal(st.obstacles, x, y, st.body_radius)
+        return o, d, hits, coll, jnp.stack(slid), idx, phi, jnp.stack([wx, wy]), touch
 
     rng = np.random.default_rng(0)
     centres = [np.asarray(c, np.float32) for c in st.grid.centres]
@@ -164,7 +165,10 @@ def test_geometry_and_features_match():
         x, y, psi = np.float32(rng.uniform(-0.5, 7.5)), np.float32(rng.uniform(-7, 1)), np.float32(rng.uniform(-4, 4))
         xin = rng.uniform([0, 0, -np.pi, 0], [1.5, 1.5, np.pi, 5]).astype(np.float32)
         c0 = rng.uniform(0, 1, 4).astype(np.float32)
-        o, d, hits, coll, slid, idx, phi = jax.device_get(ref(x, y, psi, xin, c0))
+        o, d, hits, coll, slid, idx, phi, normal, touch = jax.device_get(ref(x, y, psi, xin, c0))
+        wx, wy, t = bn.inward_normal(boxes, x, y, st.body_radius)
+        assert t == bool(touch) and (bool(coll) or not t)  # a centre inside a box has no normal
+        np.testing.assert_allclose([wx, wy], normal, atol=1e-6)
         np.testing.assert_allclose(bn.cast_rays(boxes, o, d, np.asarray(lay.ranges, np.float32)), hits, atol=1e-5)
         assert bn.collides(boxes, x, y, st.body_radius) == bool(coll)
         x1, y1 = np.float32(x + 0.05 * np.cos(psi)), np.float32(y + 0.05 * np.sin(psi))
@@ -173,3 +177,13 @@ def test_geometry_and_features_match():
         np.add.at(dense, idx, phi)
         got = bn.rbf_features(centres, st.grid.sigmas, st.grid.threshold, xin, c0)
         np.testing.assert_allclose(got, dense, atol=1e-6)
+
+
+def test_exp3_parity_wall_contact_turn():
+    # AMOS started 0.45 m from the west wall heading 110 deg: it touches the wall and the contact
+    # turn (robot.contact_turn_rate) turns it to face the wall, where the rays end the trial
+    st, p, body, s = _setup("exp3", ["reward.phase_timeout=400", "robot.start=[-0.05, -5.0, 120]"], seed=3)
+    assert st.contact_turn
+    diff, counts = _run_parity(st, p, body, s, 500)
+    _report("exp3 wall", diff, counts)
+    assert counts["failures"] >= 1 and counts["punished"] > 0

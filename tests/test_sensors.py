@@ -183,3 +183,46 @@ def test_stop_and_slide_bodies_against_a_wall():
         ends[mode] = float(s.x)
     assert ends["stop"] < 0.6  # stopped after ~0.5 m of travel (0.29 m of x)
     assert ends["slide"] > 3.0 * 1.13 * math.cos(math.radians(60)) * 0.9
+
+
+def test_inward_normal_wall_and_rotated_box():
+    """Hand cases: a disc overlapping the Exp. 1 west wall (inner face x = -15) points west; one
+    overlapping a box yawed 45 deg at its flat face points along the face normal; a free disc
+    touches nothing."""
+    obs = static_from_config(load_config("exp1")).obstacles
+    wx, wy, t = geometry.inward_normal(obs, jnp.float32(-14.8), jnp.float32(0.0), 0.5)
+    assert bool(t) and float(wx) == pytest.approx(-1.0, abs=1e-6) and float(wy) == pytest.approx(0.0, abs=1e-6)
+    wx, wy, t = geometry.inward_normal(obs, jnp.float32(0.0), jnp.float32(0.0), 0.5)
+    assert not bool(t) and float(wx) == 0.0 and float(wy) == 0.0
+    box = geometry.Obstacles(centre=((0.0, 0.0),), half=((1.0, 1.0),), yaw=(math.pi / 4,), height=(1.0,))
+    # a point 1.2 m from the centre along the face normal (cos 45, sin 45): 0.2 m from the face
+    d = 1.2 / math.sqrt(2)
+    wx, wy, t = geometry.inward_normal(box, jnp.float32(d), jnp.float32(d), 0.3)
+    assert bool(t)
+    np.testing.assert_allclose([float(wx), float(wy)], [-1 / math.sqrt(2), -1 / math.sqrt(2)], atol=1e-6)
+
+
+def test_contact_turn_faces_the_wall_like_the_mjx_hexapod():
+    """AMOS walking at 110 deg (20 deg off the wall line) into the west wall of Exp. 3: with the
+    config's robot.contact_turn_rate it turns to face the wall (heading -> 180 deg) and stays within
+    a metre of where it touched, as the MJX hexapod does (it ends at y = -2.26, heading 180;
+    docs/fidelity.md); with rate 0 it slides north along the wall at 110 deg. Each turning step is
+    rate * sin(phi) * dt, phi the angle from the heading to the wall normal."""
+    rate0 = load_config("exp3").robot.contact_turn_rate
+    assert rate0 > 0
+    ends = {}
+    for rate in (0.0, rate0):
+        c = load_config("exp3", ["robot.start=[-0.05, -3.0, 110]", f"robot.contact_turn_rate={rate}"])
+        st, p = static_from_config(c), params_from_config(c)
+        body = loop.make_body(st)
+        s = body.init()
+        for i in range(600):
+            prev = s
+            s = body.step(s, jnp.float32(0.0), jnp.float32(1.0), p)
+            assert float(s.x) >= -0.5 + 0.3 - 1e-3  # never into the wall
+            if rate > 0 and float(s.psi) != float(prev.psi):  # one turning step, by hand
+                phi = math.pi - float(prev.psi)
+                assert float(s.psi) - float(prev.psi) == pytest.approx(rate * math.sin(phi) * 0.1, abs=1e-6)
+        ends[rate] = (math.degrees(float(s.psi)), float(s.y))
+    assert ends[0.0][0] == pytest.approx(110.0, abs=1e-3) and ends[0.0][1] > -1.0  # slid north
+    assert ends[rate0][0] > 175.0 and ends[rate0][1] < -1.9  # turned to the wall, stopped

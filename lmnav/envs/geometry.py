@@ -118,6 +118,23 @@ def slide(obs: Obstacles, x0, y0, x1, y1, radius):
     return jnp.where(ok, px, x0), jnp.where(ok, py, y0)
 
 
+def inward_normal(obs: Obstacles, px, py, radius):
+    """(wx, wy, touching): the unit direction into the obstacles that a disc of ``radius`` at
+    (px, py) overlaps (the sum of their inward contact normals, normalised), and whether it
+    overlaps any. (0, 0, False) for a free disc, and for one whose centre is inside an obstacle
+    (no contact normal there; a body never gets that far)."""
+    dx, dy, cs, sn = _offsets(obs, px, py)
+    dist = jnp.sqrt(dx * dx + dy * dy)
+    over = dist < radius
+    safe = jnp.where(dist > 1e-9, dist, 1.0)
+    ux, uy = jnp.where(over, -dx / safe, 0.0), jnp.where(over, -dy / safe, 0.0)  # local, inward
+    wx, wy = jnp.sum(cs * ux - sn * uy), jnp.sum(sn * ux + cs * uy)
+    norm = jnp.sqrt(wx * wx + wy * wy)
+    touching = norm > 1e-9
+    norm = jnp.where(touching, norm, 1.0)
+    return wx / norm, wy / norm, touching
+
+
 def ray_world(pose, offsets, angles):
     """World-frame origins and unit directions of body-frame rays.
 

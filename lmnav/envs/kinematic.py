@@ -6,7 +6,10 @@ Translation into a wall or box is blocked, rotation still allowed, so a robot ne
 through an obstacle (spec §8: "stop or slide"). ``collision="stop"``: a step that would overlap
 an obstacle is refused and the robot stays put; ``"slide"``: the robot keeps the tangential part
 of the step (pushed out along the contact normal, :func:`geometry.slide`), as a body driving
-obliquely into a frictionless wall would.
+obliquely into a frictionless wall would. With ``contact_turn`` a step that pushes into an
+obstacle also turns the heading towards it: psi += contact_turn_rate sin(phi) go dt, phi the
+angle from the heading to the inward contact normal (the MJX hexapod walking obliquely into a
+wall turns to face it instead of sliding along it; docs/fidelity.md).
 """
 
 from __future__ import annotations
@@ -36,6 +39,7 @@ class KinematicBody:
     dt: float
     body_radius: float
     collision: str  # "slide" | "stop"
+    contact_turn: bool = False  # turn towards an obstacle the step pushes into (params.contact_turn_rate)
 
     def init(self, key=None) -> KinState:
         x, y, h = self.start
@@ -51,6 +55,12 @@ class KinematicBody:
         nx = state.x + v * jnp.cos(state.psi) * self.dt
         ny = state.y + v * jnp.sin(state.psi) * self.dt
         psi = state.psi + om * self.dt
+        if self.contact_turn:
+            # a legged body walking into a wall is turned to face it (measured on the MJX hexapod):
+            # yaw towards the inward contact normal at rate * sin(angle from heading to it)
+            wx, wy, touching = geometry.inward_normal(self.obstacles, nx, ny, self.body_radius)
+            sin_phi = jnp.cos(state.psi) * wy - jnp.sin(state.psi) * wx
+            psi = psi + jnp.where(touching, params.contact_turn_rate * sin_phi * go * self.dt, 0.0)
         if self.collision == "slide":
             sx, sy = geometry.slide(self.obstacles, state.x, state.y, nx, ny, self.body_radius)
             return KinState(sx, sy, psi)
