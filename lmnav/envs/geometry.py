@@ -94,6 +94,11 @@ def _offsets(obs: Obstacles, px, py):
     return lx - jnp.clip(lx, -h[:, 0], h[:, 0]), ly - jnp.clip(ly, -h[:, 1], h[:, 1]), cs, sn
 
 
+def _to_world(cs, sn, ux, uy):
+    """Per-obstacle vectors (ux, uy) in the obstacle frames, turned back to the world frame."""
+    return cs * ux - sn * uy, sn * ux + cs * uy
+
+
 def collides(obs: Obstacles, px, py, radius):
     """True if a disc of ``radius`` at (px, py) overlaps any obstacle."""
     dx, dy, _, _ = _offsets(obs, px, py)
@@ -111,9 +116,9 @@ def slide(obs: Obstacles, x0, y0, x1, y1, radius):
     dist = jnp.sqrt(dx * dx + dy * dy)
     safe = jnp.where(dist > 1e-9, dist, 1.0)
     pen = jnp.where(dist < radius, radius * (1.0 + 1e-4) - dist, 0.0)
-    ux, uy = dx / safe, dy / safe  # local outward normal
-    px = x1 + jnp.sum(pen * (cs * ux - sn * uy))
-    py = y1 + jnp.sum(pen * (sn * ux + cs * uy))
+    nx, ny = _to_world(cs, sn, dx / safe, dy / safe)  # outward normals
+    px = x1 + jnp.sum(pen * nx)
+    py = y1 + jnp.sum(pen * ny)
     ok = ~collides(obs, px, py, radius)
     return jnp.where(ok, px, x0), jnp.where(ok, py, y0)
 
@@ -127,8 +132,8 @@ def inward_normal(obs: Obstacles, px, py, radius):
     dist = jnp.sqrt(dx * dx + dy * dy)
     over = dist < radius
     safe = jnp.where(dist > 1e-9, dist, 1.0)
-    ux, uy = jnp.where(over, -dx / safe, 0.0), jnp.where(over, -dy / safe, 0.0)  # local, inward
-    wx, wy = jnp.sum(cs * ux - sn * uy), jnp.sum(sn * ux + cs * uy)
+    ux, uy = _to_world(cs, sn, jnp.where(over, -dx / safe, 0.0), jnp.where(over, -dy / safe, 0.0))  # inward
+    wx, wy = jnp.sum(ux), jnp.sum(uy)
     norm = jnp.sqrt(wx * wx + wy * wy)
     touching = norm > 1e-9
     norm = jnp.where(touching, norm, 1.0)
