@@ -14,6 +14,8 @@ Variants (each a set of config overrides; see docs/fidelity.md):
   batch / online  the frozen batch update vs per-sample updates
   sequential      the batch update replayed in order against the weights being updated
                   (learning.replay=sequential), the third reading of the trial-end update
+  ico_gate        w1 learns only while the current phase explores too
+                  (ico.learn_gate=current_phase; the spec gates on the landmark's phase only)
 
 Variants whose static settings are equal (they change only traced values, e.g. ``no_ico``) run
 as one batch; a variant that changes a static setting (the grid, the exploration form, the update
@@ -46,6 +48,7 @@ def variants_for(cfg) -> dict:
         "batch": ["learning.update=batch"],
         "online": ["learning.update=online"],
         "sequential": ["learning.update=batch", "learning.replay=sequential"],
+        "ico_gate": ["ico.learn_gate=current_phase"],
     }
     if sd_inputs:
         out["no_sd"] = [f"__drop_input__={sd_inputs[0]}"]

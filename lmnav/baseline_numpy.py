@@ -453,6 +453,8 @@ class NumpyAgent:
         learn = active and dn < p["ico_R"] and ath > p["theta_min"] and idx >= sd and bool(self.explore_on[idx])
         if not st.ico_learn_in_test:
             learn = learn and not test
+        if st.ico_learn_gate == "current_phase":
+            learn = learn and bool(self.explore_on[min(sd, len(self.explore_on) - 1)])
         if st.ico_rule == "abs":
             dw = p["mu"] * np.abs(ath - old) * ath
         else:

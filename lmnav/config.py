@@ -214,6 +214,9 @@ class ICOCfg:
     learn_in_test: bool = False
     blackout_steps: int = _f(0, lo=0, hi=100000)
     rule: str = _f("abs", choices=("abs", "signed"))
+    learn_gate: str = _f("landmark_phase", choices=("landmark_phase", "current_phase"),
+                         doc="w1 learns while the landmark's phase explores (spec §1.7), or only "
+                             "while the current phase explores as well")
 
 
 @dataclass(frozen=True, kw_only=True)

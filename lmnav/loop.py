@@ -322,7 +322,7 @@ class _Kernel:
         ico_out, ico_learned, ico_state = ico_mod.step(
             ag.ico, d_seq, obs.theta[seq], ag.theta_prev[seq], sd, tk.explore_on, test, evaluate, p,
             sign=st.bearing_sign, lock_release=st.ico_lock_release, old_input=st.ico_old_input,
-            learn_in_test=st.ico_learn_in_test, rule=st.ico_rule)
+            learn_in_test=st.ico_learn_in_test, rule=st.ico_rule, gate=st.ico_learn_gate)
         # 7. network, exploration, bind ---------------------------------------------------------
         idx, phi = self.features(x, ag.centre0)
         out = self.readout(ag.w, idx, phi)

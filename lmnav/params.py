@@ -156,6 +156,7 @@ class Static:
     ico_learn_in_test: bool
     ico_blackout: int
     ico_rule: str
+    ico_learn_gate: str
     bearing_sign: float  # +1: bearings positive right (NIMM); -1: positive left (AMOS)
     parity: str
 
@@ -220,6 +221,7 @@ def static_from_config(cfg: Config) -> Static:
         ico_learn_in_test=cfg.ico.learn_in_test,
         ico_blackout=cfg.ico.blackout_steps,
         ico_rule=cfg.ico.rule,
+        ico_learn_gate=cfg.ico.learn_gate,
         bearing_sign=1.0 if cfg.robot.kind == "nimm" else -1.0,
         parity=cfg.bind.parity,
     )

@@ -127,6 +127,10 @@ def test_ico_learning_gates():
     assert bool(_ico(s, *args)[1])
     assert not bool(_ico(s, *args, sd=2)[1])  # landmark index below the current subgoal
     assert not bool(_ico(s, *args, on=(True, False, True))[1])  # its phase no longer explores
+    # the current phase (0) exploits: the spec's gate still learns, the current-phase gate does not
+    assert bool(_ico(s, *args, on=(False, True, True))[1])
+    assert not bool(_ico(s, *args, on=(False, True, True), opts=dict(gate="current_phase"))[1])
+    assert bool(_ico(s, *args, sd=1, opts=dict(gate="current_phase"))[1])
     assert not bool(_ico(s, *args, test=True, opts=dict(learn_in_test=False))[1])
     assert bool(_ico(s, *args, test=True, opts=dict(learn_in_test=True))[1])
     assert not bool(_ico(s, [0.5, 0.02, 0.5], [0.0, 0.04, 0.0], [0.0, 0.01, 0.0])[1])  # |theta| < theta_min

@@ -10,6 +10,8 @@ when no landmark is within P (NIMM) or when the nearest-landmark index changes (
 Learning (code rule "abs"): w1 += mu * | |theta_t| - |theta_old| | * |theta_t| while d < R,
 |theta| > theta_min, index >= current subgoal, that phase still explores, not locked, and (unless
 ``learn_in_test``) not a test trial. The paper's rule ("signed") uses mu * p * d r0/dt.
+``gate="current_phase"`` also requires the current phase to explore: where it exploits, bind
+ignores the ICO output (u = a), and the spec's gate still lets w1 learn (docs/fidelity.md).
 """
 
 import jax
@@ -32,7 +34,8 @@ def init(dtype=jnp.float32) -> ICOState:
 
 
 def step(s: ICOState, d, theta, theta_prev, sd, explore_on, test, evaluate, p, *,
-         sign: float, lock_release: str, old_input: str, learn_in_test: bool, rule: str):
+         sign: float, lock_release: str, old_input: str, learn_in_test: bool, rule: str,
+         gate: str = "landmark_phase"):
     """One ICO evaluation.
 
     d, theta, theta_prev: (n_targets,) distances (sensor units), ICO bearings now and one step
@@ -64,6 +67,8 @@ def step(s: ICOState, d, theta, theta_prev, sd, explore_on, test, evaluate, p, *
     learn = (active & (dn < p.ico_R) & (ath > p.theta_min) & (idx >= sd) & explore_on[idx])
     if not learn_in_test:
         learn = learn & ~test
+    if gate == "current_phase":
+        learn = learn & explore_on[jnp.minimum(sd, explore_on.shape[0] - 1)]
     if rule == "abs":
         dw = p.mu * jnp.abs(ath - old) * ath
     else:
