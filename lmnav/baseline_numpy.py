@@ -373,7 +373,9 @@ class NumpyAgent:
         self.pend = self.w.copy() if getattr(st, "sequential_replay", False) else np.zeros_like(self.pend)
         self.x_prev = np.zeros_like(self.x_prev)
         self.phi_prev = np.zeros_like(self.phi_prev)
-        self.v_prev = self.e_prev = self.u_prev = self.r_prev = F32(0)
+        if st.reset_value_prev:
+            self.v_prev = F32(0)
+        self.e_prev = self.u_prev = self.r_prev = F32(0)
         self.phi_expl = F32(p["s0"] * F32(gaussian_seed))
         self.sd = self.counter = self.phase_steps = self.stepnumber = 0
         self.final = self.reset_pending = False

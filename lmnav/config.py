@@ -165,6 +165,10 @@ class LearningCfg:
     actor_clip: Optional[float] = _f(None, lo=0.0, doc="clip of the actor output (null: none)")
     td_reward: str = _f("current", choices=("current", "previous"))
     learn_from_step: int = _f(11, lo=0, hi=100000, doc="first stepnumber that stores a sample")
+    reset_value_prev: Optional[bool] = _f(
+        None, doc="V_{t-1} is set to 0 at each trial start (null: by robot; AMOS yes, spec §4.4; "
+                  "NIMM no: spec §1.10 does not list it, so the previous trial's last V enters step 0's "
+                  "exploration amplitude and the phase-0 extrema)")
     skip_first_trial: bool = False
     first_epoch: int = _f(0, lo=0, hi=1)
     epoch_cap: int = _f(lo=1, hi=1_000_000)

@@ -224,7 +224,7 @@ class _Kernel:
         """(V, a) = w @ phi for w of shape (2, N)."""
         if idx is None:
             return w @ phi
-        return jnp.sum(w[:, idx] * phi[None, :], axis=-1)
+        return rbf.lane_sum(w[:, idx] * phi[None, :], axis=-1)
 
     def accumulate(self, pend, idx, inc):
         """pend (2, N) += inc (2, W or N) at the feature indices."""
@@ -273,7 +273,8 @@ class _Kernel:
             w=w, opt_c=_tree_where(apply, oc, ag.opt_c), opt_a=_tree_where(apply, oa, ag.opt_a),
             pend=w if st.sequential_replay else jnp.zeros_like(ag.pend), centre0=centre0,
             x_prev=jnp.zeros_like(ag.x_prev), u_prev=jnp.zeros((), F32),
-            phi_prev=jnp.zeros_like(ag.phi_prev), v_prev=jnp.zeros((), F32), e_prev=jnp.zeros((), F32),
+            phi_prev=jnp.zeros_like(ag.phi_prev), e_prev=jnp.zeros((), F32),
+            v_prev=jnp.zeros((), F32) if st.reset_value_prev else ag.v_prev,
             r_prev=jnp.zeros((), F32), phi_expl=p.s0 * exploration.gaussian12(k_seed))
         task = tk.replace(
             sd=z, counter=z, phase_steps=z, stepnumber=z, final=jnp.zeros((), bool), above=jnp.zeros((), bool),
@@ -293,8 +294,8 @@ class _Kernel:
         act = ~is_done(st, s)
         key, k = jax.random.split(s.key)
         rnd = jax.random.uniform(k, (self.n_noise + 24,), F32)
-        g = jnp.sum(rnd[self.n_noise:self.n_noise + 12]) - 6.0
-        g_seed = jnp.sum(rnd[self.n_noise + 12:]) - 6.0
+        g = rbf.lane_sum(rnd[self.n_noise:self.n_noise + 12]) - 6.0
+        g_seed = rbf.lane_sum(rnd[self.n_noise + 12:]) - 6.0
         # 1. sense ---------------------------------------------------------------------------
         raw = sensors_mod.landmark_channels(body.pose(s.body), self.lm_xy, self.lm_dz, st.kind)
         ray_vals = jnp.maximum(0.0, (self.ranges - body.ray_lengths(s.body)) / self.ranges)

@@ -136,6 +136,7 @@ class Static:
     test_every: int
     first_epoch: int
     learn_from_step: int
+    reset_value_prev: bool  # V_{t-1} = 0 at each trial start
     motor_hold_steps: int
     skip_first_trial: bool
     td_previous_reward: bool
@@ -201,6 +202,8 @@ def static_from_config(cfg: Config) -> Static:
         test_every=cfg.learning.test_every,
         first_epoch=cfg.learning.first_epoch,
         learn_from_step=cfg.learning.learn_from_step,
+        reset_value_prev=(cfg.robot.kind == "amos" if cfg.learning.reset_value_prev is None
+                          else cfg.learning.reset_value_prev),
         motor_hold_steps=cfg.bind.motor_hold_steps,
         skip_first_trial=cfg.learning.skip_first_trial,
         td_previous_reward=cfg.learning.td_reward == "previous",

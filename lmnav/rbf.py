@@ -98,6 +98,33 @@ def window_size(grid: Grid) -> int:
     return int(np.prod([min(3, n) for n in grid.shape])) + 1
 
 
+def ordered_sum(v, axis=-1):
+    """Sum over a (static, short) axis as a chain of adds, first element first.
+
+    Unlike ``jnp.sum``, whose reduction order XLA's GPU backend may pick by the batch shape, the
+    order is part of the graph, so a vmapped lane gets the same bits at any batch width.
+    """
+    v = jnp.moveaxis(v, axis, 0)
+    acc = v[0]
+    for i in range(1, v.shape[0]):
+        acc = acc + v[i]
+    return acc
+
+
+def lane_sum(v, axis=-1):
+    """The sums of the control step: :func:`ordered_sum` off the CPU, ``jnp.sum`` on it.
+
+    On the CPU the loop is compiled so that XLA's reductions already give a lane the same bits at
+    any batch width (``lmnav._xla_cpu``), and ``jnp.sum`` keeps the bits of every CPU figure; on
+    a GPU the reduction order of ``jnp.sum`` depends on the batch shape (measured on an H100:
+    the RBF normalisation differed by 1 ulp between batch widths), so the order is fixed in the
+    graph there. Decided when the function is traced, by ``jax.default_backend()``.
+    """
+    if jax.default_backend() == "cpu":
+        return jnp.sum(v, axis=axis)
+    return ordered_sum(v, axis)
+
+
 def window_features(grid: Grid, x, centre0=None):
     """The non-zero part of phi(x) as (indices, values), exact for the thresholded network.
 
@@ -118,7 +145,7 @@ def window_features(grid: Grid, x, centre0=None):
         c = jnp.asarray(grid.centres[d], x.dtype)
         g = jnp.exp(-0.5 * jnp.square((x[d] - c) / grid.sigmas[d]))
         gs.append(g)
-        sums.append(jnp.sum(g))
+        sums.append(lane_sum(g))
         n = shape[d]
         w = min(3, n)
         k0 = jnp.clip(jnp.argmax(g).astype(jnp.int32) - 1, 0, n - w)
@@ -136,7 +163,7 @@ def window_features(grid: Grid, x, centre0=None):
         a0 = a0 * g[0]
     if centre0 is not None:
         sig = jnp.asarray(grid.sigmas, x.dtype)
-        a0_new = jnp.exp(-0.5 * jnp.sum(jnp.square((x - centre0) / sig)))
+        a0_new = jnp.exp(-0.5 * lane_sum(jnp.square((x - centre0) / sig)))
         total = total - a0 + a0_new
     else:
         a0_new = a0

@@ -65,6 +65,26 @@ def test_test_trial_flags_reopening_and_count(exp1):
     assert bool(loop.is_done(st, s4))
 
 
+@pytest.mark.parametrize("name,over,kept", [
+    ("exp1", [], True), ("exp2", [], True), ("exp3", [], False),
+    ("exp2", ["learning.reset_value_prev=true"], False), ("exp3", ["learning.reset_value_prev=false"], True)])
+def test_value_prev_at_trial_start(name, over, kept):
+    # spec §1.10 does not reset V_{t-1} for the NIMM; §4.4 sets it to 0 for the AMOS. The kept
+    # value is the one the first step's exploration amplitude m and the phase-0 extrema see
+    cfg = load_config(name, over)
+    st, p = static_from_config(cfg), params_from_config(cfg)
+    body = loop.make_body(st)
+    k = loop._Kernel(st, body)
+    s = loop.init_state(st, body, jax.random.PRNGKey(0), p)
+    s = s.replace(agent=s.agent.replace(v_prev=jnp.float32(37.5), e_prev=jnp.float32(0.02)))
+    s1 = jax.jit(k.trial_start)(_ended(s, 5, 1, False), p)
+    assert float(s1.agent.v_prev) == (37.5 if kept else 0.0)
+    assert float(s1.agent.e_prev) == 0.0 and int(s1.task.stepnumber) == 0
+    v = float(p.value_scale) * 37.5  # step 0 sees V/100 = 0.375 above phase 0's Vmax (0.001)
+    s2, m = jax.jit(k.control)(s1, p)
+    assert float(s2.agent.vmax[0]) == pytest.approx(v if kept else 0.001)
+
+
 def test_batch_update_applies_pending_at_trial_end_only():
     cfg = load_config("exp1", ["learning.update=batch"])  # the spec's frozen batch update
     st, p = static_from_config(cfg), params_from_config(cfg)

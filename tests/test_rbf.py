@@ -93,3 +93,17 @@ def test_paper_width_is_four_times_wider_and_not_windowed():
     g = rbf.make_grid([(-math.pi, math.pi)], [5], width="twice_spacing", threshold=0.0)
     assert g.sigmas[0] == pytest.approx(4 * math.pi / 5, abs=1e-6)  # 4 x half-spacing = 2 x spacing
     assert not rbf.window_supported(g)
+
+
+def test_ordered_sum_adds_first_element_first_at_any_batch_width():
+    # float32: 1e8 + 1 rounds to 1e8, so only the left-to-right order gives ((1e8 + 1) - 1e8) + 1 = 1
+    v = jnp.asarray([1e8, 1.0, -1e8, 1.0], jnp.float32)
+    assert float(rbf.ordered_sum(v)) == 1.0
+    m = jnp.stack([v, v[::-1]], axis=1)  # sum over axis 0: columns [.., ..]
+    np.testing.assert_array_equal(np.asarray(rbf.ordered_sum(m, axis=0)), [1.0, 0.0])
+    for width in (1, 2, 17, 64):
+        out = jax.jit(jax.vmap(rbf.ordered_sum))(jnp.tile(v, (width, 1)))
+        assert np.all(np.asarray(out) == 1.0)
+    # lane_sum is jnp.sum on the CPU (the CPU figures keep their bits), ordered_sum elsewhere
+    if jax.default_backend() == "cpu":
+        np.testing.assert_array_equal(np.asarray(rbf.lane_sum(m, axis=0)), np.asarray(jnp.sum(m, axis=0)))
