@@ -57,25 +57,17 @@ def _main(args) -> int:
         fail(f"--lane: must be in 0..{pool - 1}")
 
     import jax
-    import jax.numpy as jnp
     import numpy as np
 
-    from lmnav import _xla_cpu, experiment, loop
+    from lmnav import experiment
     from lmnav.config import load_config
+    from lmnav.io.results import atomic_write_text
 
     cfg = load_config(args.experiment)
     batch = experiment.prepare(cfg, seeds=pool, conditions=[cfg.conditions[0][0]])
-    vinit, chunk, _ = loop.make_batch(batch.static)
-    k = jnp.asarray(args.steps, jnp.int32)
 
     def lane_state(width, pos):
-        lanes = [(args.lane + 1 + i) % pool for i in range(width)]
-        lanes[pos] = args.lane
-        idx = np.asarray(lanes)
-        p = jax.tree_util.tree_map(lambda a: a[idx], batch.params)
-        s = jax.jit(vinit)(batch.keys[idx], p)
-        s = _xla_cpu.compile(jax.jit(chunk).lower(s, p, k))(s, p, k)
-        return [np.asarray(a[pos]) for a in jax.tree_util.tree_leaves(s)]
+        return jax.tree_util.tree_leaves(experiment.lane_after(batch, args.lane, width, pos, args.steps))
 
     ref = lane_state(REFERENCE_WIDTH, 0)
     out = {"experiment": cfg.name, "device": experiment.device_name(), "jax": jax.__version__,
@@ -88,8 +80,7 @@ def _main(args) -> int:
         all_same &= same or w == 1
         print(f"width {w} position {w - 1}: {'same' if same else 'differs'}", flush=True)
     if args.json is not None:
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps(out, indent=1))
+        atomic_write_text(args.json, json.dumps(out, indent=1) + "\n")
     return 0 if all_same else 1
 
 

@@ -121,6 +121,21 @@ def concat_batches(batches: list[Batch]) -> Batch:
                  [c for b in batches for c in b.conditions], [s for b in batches for s in b.seeds], names)
 
 
+def lane_after(batch: Batch, seed_lane: int, width: int, pos: int, steps: int) -> loop.LoopState:
+    """The state of lane ``seed_lane`` of ``batch`` after ``steps`` control steps, run at position
+    ``pos`` of a ``width``-lane batch whose other lanes hold the following lanes (cyclically):
+    the probe behind the batch-layout checks (``experiments.layout_check``, tests/test_xla_cpu.py)."""
+    lanes = [(seed_lane + 1 + i) % batch.keys.shape[0] for i in range(width)]
+    lanes[pos] = seed_lane
+    idx = np.asarray(lanes)
+    p = jax.tree_util.tree_map(lambda a: a[idx], batch.params)
+    vinit, chunk, _ = loop.make_batch(batch.static)
+    s = jax.jit(vinit)(batch.keys[idx], p)
+    k = jnp.asarray(steps, jnp.int32)
+    s = _xla_cpu.compile(jax.jit(chunk).lower(s, p, k))(s, p, k)
+    return jax.tree_util.tree_map(lambda a: np.asarray(a[pos]), s)
+
+
 def device_name() -> str:
     d = jax.devices()[0]
     kind = getattr(d, "device_kind", d.platform)

@@ -72,22 +72,6 @@ def test_compile_options_apply_on_cpu_and_keep_results():
     np.testing.assert_allclose(np.asarray(fast(i, phi)), np.asarray(lo.compile()(i, phi)), rtol=1e-6)
 
 
-def _lane_after(static, batch, seed_lane: int, width: int, pos: int, steps: int):
-    """The state of ``seed_lane`` after ``steps`` control steps, run at position ``pos`` of a
-    ``width``-lane batch whose other lanes hold other seeds."""
-    from lmnav import loop
-
-    lanes = [(seed_lane + 1 + i) % batch.keys.shape[0] for i in range(width)]
-    lanes[pos] = seed_lane
-    idx = np.asarray(lanes)
-    p = jax.tree_util.tree_map(lambda a: a[idx], batch.params)
-    vinit, chunk, _ = loop.make_batch(static)
-    s = jax.jit(vinit)(batch.keys[idx], p)
-    k = jnp.asarray(steps, jnp.int32)
-    s = _xla_cpu.compile(jax.jit(chunk).lower(s, p, k))(s, p, k)
-    return jax.tree_util.tree_map(lambda a: np.asarray(a[pos]), s)
-
-
 def test_lane_results_do_not_depend_on_batch_layout():
     # A lane's arithmetic is the same at every batch width >= 2 and every position in the batch
     # (with the default emitters XLA rounds the tail of a vectorised loop differently: lanes past
@@ -97,10 +81,10 @@ def test_lane_results_do_not_depend_on_batch_layout():
 
     cfg = load_config("exp2")
     batch = experiment.prepare(cfg, seeds=20)
-    ref = _lane_after(batch.static, batch, 3, 17, 0, 8000)
+    ref = experiment.lane_after(batch, 3, 17, 0, 8000)
     assert int(ref.task.epoch) > 3  # several trials ended (the trial-start path ran)
     for width, pos in ((17, 16), (3, 2), (2, 0)):
-        got = _lane_after(batch.static, batch, 3, width, pos, 8000)
+        got = experiment.lane_after(batch, 3, width, pos, 8000)
         for a, b in zip(jax.tree_util.tree_leaves(ref), jax.tree_util.tree_leaves(got)):
             np.testing.assert_array_equal(a, b, err_msg=f"width {width} position {pos}")
     assert _xla_cpu.layout_independent()
