@@ -32,6 +32,7 @@ robot:
   dt: 0.01
   speed: 1.13                 # m/s, log-measured
   turn_rate: 4.12             # rad/s per unit u, clockwise
+  speed_lag: 0.05             # s: starts each trial at rest, full speed in ~0.2 s (spec §8)
   start: [5, -21, 90]         # heading north
   body_radius: 0.5
   control_interval: 1

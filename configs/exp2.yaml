@@ -40,6 +40,7 @@ robot:
   dt: 0.02                    # controlinterval 2
   speed: 1.13
   turn_rate: 4.33             # log-measured for Exp. 2
+  speed_lag: 0.05             # s: starts each trial at rest, full speed in ~0.2 s (spec §8)
   start: [27, -23, 90]
   body_radius: 0.5
   control_interval: 2

@@ -244,6 +244,7 @@ class NumpyAgent:
     def _init_state(self):
         st, N, D, nph, nl = self.static, self.N, self.D, self.nph, self.nl
         self.x, self.y, self.psi = self._start_pose()
+        self.drive = F32(0)  # drive level of the speed lag (0 = at rest)
         self.noise = np.zeros(self.n_noise, F32)
         self.comp = np.zeros((nl, 2), F32)
         self.bearing = np.zeros(nl, F32)
@@ -579,6 +580,7 @@ class NumpyAgent:
         # 11. move, or teleport on failure
         if failure:
             self.x, self.y, self.psi = self._start_pose()
+            self.drive = F32(0)
         else:
             self._move(motor_u, motor_go)
         self.sd, self.counter, self.phase_steps, self.stepnumber = sd, counter, phase_steps, stepnumber + 1
@@ -592,8 +594,13 @@ class NumpyAgent:
 
     def _move(self, u, go):
         p, st = self.p, self.static
-        v = p["speed"] * (F32(1) - p["speed_drop"] * np.abs(u)) * go
-        om = -p["turn_rate"] * u * go
+        g = go
+        if st.speed_lag:  # g' = (go - g) / tau over the step: its mean drives, its end is kept
+            a = F32(np.exp(F32(-st.dt) / p["speed_lag"]))
+            g = F32(go + (self.drive - go) * (p["speed_lag"] / F32(st.dt)) * (F32(1) - a))
+            self.drive = F32(go + (self.drive - go) * a)
+        v = p["speed"] * (F32(1) - p["speed_drop"] * np.abs(u)) * g
+        om = -p["turn_rate"] * u * g
         nx = self.x + v * np.cos(self.psi) * F32(st.dt)
         ny = self.y + v * np.sin(self.psi) * F32(st.dt)
         psi = F32(self.psi + om * F32(st.dt))

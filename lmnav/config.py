@@ -98,6 +98,11 @@ class RobotCfg:
     turn_rate: float = _f(lo=0.0, doc="yaw rate per unit u (rad/s), clockwise for u > 0")
     start: tuple[float, float, float] = _f(doc="x (m), y (m), heading (deg, CCW from +x)")
     speed_drop: float = _f(0.0, lo=0.0, hi=1.0, doc="v = speed * (1 - speed_drop * |u|)")
+    speed_lag: float = _f(0.0, lo=0.0, hi=1.0,
+                          doc="kinematic backend: time constant (s) of a first-order lag of the drive from "
+                              "standstill: v and omega scale with a drive level that follows the wheel command "
+                              "(1 driving, 0 stopped) and is 0 after every teleport to the start (spec §8: NIMM "
+                              "tau ~ 0.05 s, full speed in ~0.2 s); 0 = none (instant speed)")
     body_radius: float = _f(0.5, lo=0.0, lo_open=True, doc="collision radius (m)")
     collision: str = _f("slide", choices=("stop", "slide"),
                         doc="a step into a wall/box: slide (keep the tangential part) or stop (stay put)")

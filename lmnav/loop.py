@@ -113,7 +113,7 @@ class LoopState:
 
 def make_body(static: Static) -> KinematicBody:
     return KinematicBody(static.obstacles, static.rays, static.start, static.dt, static.body_radius,
-                         static.collision, static.contact_turn)
+                         static.collision, static.contact_turn, static.speed_lag)
 
 
 def _optimizers(static: Static):

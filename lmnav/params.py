@@ -52,6 +52,7 @@ class Params:
     speed: jnp.ndarray
     turn_rate: jnp.ndarray
     speed_drop: jnp.ndarray
+    speed_lag: jnp.ndarray
     contact_turn_rate: jnp.ndarray
     noise: jnp.ndarray
     noise_coef: jnp.ndarray
@@ -77,7 +78,8 @@ def _values(cfg: Config) -> dict:
         punish_threshold=_opt(rw.punish_threshold, INF), failure_exempt_radius=_opt(rw.failure_exempt_radius, 0.0),
         final_clip=_opt(b.final_clip, INF), explore_only_clip=_opt(b.explore_only_clip, INF),
         explore_add_clip=_opt(b.explore_add_clip, INF),
-        speed=rb.speed, turn_rate=rb.turn_rate, speed_drop=rb.speed_drop, contact_turn_rate=rb.contact_turn_rate,
+        speed=rb.speed, turn_rate=rb.turn_rate, speed_drop=rb.speed_drop, speed_lag=rb.speed_lag,
+        contact_turn_rate=rb.contact_turn_rate,
         noise=rb.noise, noise_coef=rb.noise_coef,
         bearing_filter=se.bearing_filter, ray_filter=se.ray_filter, component_filter=se.component_filter,
         distance_filter=se.distance_filter,
@@ -100,7 +102,7 @@ TRACED = {
     "reward.punish_threshold": "punish_threshold", "reward.failure_exempt_radius": "failure_exempt_radius",
     "bind.final_clip": "final_clip", "bind.explore_only_clip": "explore_only_clip",
     "bind.explore_add_clip": "explore_add_clip", "robot.speed": "speed", "robot.turn_rate": "turn_rate",
-    "robot.speed_drop": "speed_drop", "robot.contact_turn_rate": "contact_turn_rate", "robot.noise": "noise",
+    "robot.speed_drop": "speed_drop", "robot.speed_lag": "speed_lag", "robot.contact_turn_rate": "contact_turn_rate", "robot.noise": "noise",
     "robot.noise_coef": "noise_coef",
     "sensors.bearing_filter": "bearing_filter", "sensors.ray_filter": "ray_filter",
     "sensors.component_filter": "component_filter", "sensors.distance_filter": "distance_filter",
@@ -127,6 +129,7 @@ class Static:
     body_radius: float
     collision: str  # "stop" | "slide"
     contact_turn: bool  # the kinematic body turns towards an obstacle it pushes into (robot.contact_turn_rate > 0)
+    speed_lag: bool  # the kinematic body's drive follows the command with a lag (robot.speed_lag > 0)
     distance_filter_reset: bool  # zero d~ at each trial start
     control_interval: int
     reward_steps: int
@@ -193,6 +196,7 @@ def static_from_config(cfg: Config) -> Static:
         body_radius=cfg.robot.body_radius,
         collision=cfg.robot.collision,
         contact_turn=cfg.robot.contact_turn_rate > 0,
+        speed_lag=cfg.robot.speed_lag > 0,
         distance_filter_reset=cfg.sensors.distance_filter_reset,
         control_interval=cfg.robot.control_interval,
         reward_steps=cfg.reward.steps,

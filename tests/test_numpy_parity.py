@@ -104,7 +104,7 @@ def _report(name, diff, counts):
 EXP1 = ["reward.phase_timeout=300", "robot.start=[-2, -14.5, 90]"]
 
 
-@pytest.mark.parametrize("update,steps", [("config", 1000), ("frozen_sum", 500), ("sequential", 500)])
+@pytest.mark.parametrize("update,steps", [("config", 1000), ("frozen_sum", 700), ("sequential", 700)])
 def test_exp1_parity(update, steps):
     # start 3.5 m south of S1 (reward and ICO in the first trial), trials end at 300 phase steps;
     # the config's own update mode (online), and both batch modes (update at each trial start)
@@ -115,14 +115,20 @@ def test_exp1_parity(update, steps):
     _report(f"exp1 ({update})", diff, counts)
     assert counts["trial_starts"] >= 2 and counts["rewarded"] > 0 and counts["ico_active"] > 0
     if st.online:
-        assert counts["batch_updates"] == counts["learned"] > 500
+        # every learning step changes the weights, unless its increment is below one ulp of them
+        # (a |delta| of 1e-7 against weights ~0.3 happens once in this window)
+        assert counts["learned"] - 3 <= counts["batch_updates"] <= counts["learned"] and counts["learned"] > 500
     else:  # weights change at the trial starts only (the first also moves unit 0's centre)
         assert counts["batch_updates"] == counts["trial_starts"]
 
 
-def test_exp2_parity_boxes_and_punishment():
-    # start 2.5 m south of the long box: ray punishment, ray failure, teleports
-    st, p, body, s = _setup("exp2", ["reward.phase_timeout=250", "robot.start=[27, -9.5, 90]"], seed=1, epoch=1)
+@pytest.mark.parametrize("lag", ["config", "0"])
+def test_exp2_parity_boxes_and_punishment(lag):
+    # start 2.5 m south of the long box: ray punishment, ray failure, teleports (each restarting the
+    # speed lag from rest; "0": the instant drive)
+    ov = ["reward.phase_timeout=250", "robot.start=[27, -9.5, 90]"] + ([] if lag == "config" else [f"robot.speed_lag={lag}"])
+    st, p, body, s = _setup("exp2", ov, seed=1, epoch=1)
+    assert st.speed_lag == (lag == "config")
     diff, counts = _run_parity(st, p, body, s, 400)
     _report("exp2", diff, counts)
     assert counts["punished"] > 0 and counts["failures"] >= 2 and counts["batch_updates"] >= 1

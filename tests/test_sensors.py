@@ -226,3 +226,51 @@ def test_contact_turn_faces_the_wall_like_the_mjx_hexapod():
         ends[rate] = (math.degrees(float(s.psi)), float(s.y))
     assert ends[0.0][0] == pytest.approx(110.0, abs=1e-3) and ends[0.0][1] > -1.0  # slid north
     assert ends[rate0][0] > 175.0 and ends[rate0][1] < -1.9  # turned to the wall, stopped
+
+
+def test_speed_lag_from_standstill_hand_computed():
+    """robot.speed_lag (spec §8, NIMM tau ~ 0.05 s): the drive level follows the command, first order.
+    Exp. 2 (dt 0.02 s, 1.13 m/s, 4.33 rad/s per u), u = 0.04 held for the 11 warm-up steps (0.22 s)
+    from rest: path 1.13 (0.22 - 0.05 (1 - e^-4.4)) = 0.19279 m instead of 0.2486 m, heading
+    change 4.33 * 0.04 * 0.170614 = 0.029551 rad instead of 0.038104 rad, drive 1 - e^-4.4 = 0.98772."""
+    for lag, path, turn, drive in ((0.05, 0.192794, 0.029551, 0.987723), (0.0, 0.2486, 0.038104, 0.0)):
+        c = load_config("exp2", [f"robot.speed_lag={lag}"])
+        st, p = static_from_config(c), params_from_config(c)
+        body = loop.make_body(st)
+        assert st.speed_lag == (lag > 0)
+        s0 = body.init()
+        assert float(s0.drive) == 0.0  # the robot starts at rest
+        s = s0
+        for _ in range(11):
+            s = body.step(s, jnp.float32(0.04), jnp.float32(1.0), p)
+        moved = math.hypot(float(s.x - s0.x), float(s.y - s0.y))
+        assert moved == pytest.approx(path, abs=2e-4), lag  # the 4e-3 rad turn bends the path by < 1e-6 m
+        assert float(s0.psi - s.psi) == pytest.approx(turn, abs=2e-6), lag
+        assert float(s.drive) == pytest.approx(drive, abs=1e-6), lag
+        assert float(body.reset(s).drive) == 0.0  # a teleport to the start leaves it at rest
+    # the wheel command 0 (after the final goal) runs the drive down with the same lag: from 1,
+    # one step moves 1.13 * 0.02 * (0.05 / 0.02) (1 - e^-0.4) = 0.018627 m, leaving e^-0.4
+    c = load_config("exp2", ["robot.speed_lag=0.05"])
+    st, p = static_from_config(c), params_from_config(c)
+    body = loop.make_body(st)
+    s0 = body.init().replace(drive=jnp.float32(1.0))
+    s = body.step(s0, jnp.float32(0.0), jnp.float32(0.0), p)
+    assert float(s.y - s0.y) == pytest.approx(0.018627, abs=4e-6)
+    assert float(s.drive) == pytest.approx(math.exp(-0.4), abs=1e-6)
+
+
+def test_speed_lag_restarts_at_rest_after_a_teleport():
+    """In the loop, the step that ends a trial (ray failure) teleports the robot with drive 0."""
+    c = load_config("exp2", ["robot.speed_lag=0.05", "robot.start=[27, -9.5, 90]"])  # 2.5 m south of b3
+    st, p = static_from_config(c), params_from_config(c)
+    body = loop.make_body(st)
+    step = jax.jit(loop.make_step(st, body))
+    s = loop.init_state(st, body, jax.random.PRNGKey(0), p)
+    drives = []
+    for _ in range(400):
+        s, _m = step(s, p)
+        drives.append(float(s.body.drive))
+        if bool(s.task.reset_pending):
+            break
+    assert bool(s.task.reset_pending), "the robot should have failed at the box"
+    assert drives[-1] == 0.0 and max(drives) > 0.9  # it had reached full speed before the teleport

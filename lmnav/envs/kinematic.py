@@ -10,6 +10,10 @@ obliquely into a frictionless wall would. With ``contact_turn`` a step that push
 obstacle also turns the heading towards it: psi += contact_turn_rate sin(phi) go dt, phi the
 angle from the heading to the inward contact normal (the MJX hexapod walking obliquely into a
 wall turns to face it instead of sliding along it; docs/fidelity.md).
+With ``speed_lag`` the drive is not instant (spec §8: the NIMM reaches full speed ~0.2 s after
+standstill, first order, tau = params.speed_lag): a drive level g follows the command go,
+g' = (go - g) / tau, and is 0 after every teleport (the robot restarts at rest); v and omega scale
+with g's mean over the control step instead of go.
 """
 
 from __future__ import annotations
@@ -24,11 +28,21 @@ from lmnav.envs import geometry
 from lmnav.envs.robots import RayLayout
 
 
+def lagged_drive(g0, go, tau, dt):
+    """(mean, end) of the drive level g over one control step of dt s, g' = (go - g) / tau, g(0) = g0.
+
+    mean = go + (g0 - go) (tau / dt) (1 - exp(-dt / tau)), end = go + (g0 - go) exp(-dt / tau).
+    """
+    a = jnp.exp(-dt / tau)
+    return go + (g0 - go) * (tau / dt) * (1.0 - a), go + (g0 - go) * a
+
+
 @struct.dataclass
 class KinState:
     x: jnp.ndarray
     y: jnp.ndarray
     psi: jnp.ndarray
+    drive: jnp.ndarray  # drive level g in [0, 1] (fraction of the commanded speed reached); used with speed_lag
 
 
 @dataclass(frozen=True)
@@ -40,18 +54,22 @@ class KinematicBody:
     body_radius: float
     collision: str  # "slide" | "stop"
     contact_turn: bool = False  # turn towards an obstacle the step pushes into (params.contact_turn_rate)
+    speed_lag: bool = False  # the drive follows the command with time constant params.speed_lag (s)
 
     def init(self, key=None) -> KinState:
         x, y, h = self.start
         f = jnp.float32
-        return KinState(jnp.asarray(x, f), jnp.asarray(y, f), jnp.asarray(math.radians(h), f))
+        return KinState(jnp.asarray(x, f), jnp.asarray(y, f), jnp.asarray(math.radians(h), f), jnp.asarray(0.0, f))
 
     def reset(self, state: KinState) -> KinState:
         return self.init()
 
     def step(self, state: KinState, u, go, params) -> KinState:
-        v = params.speed * (1.0 - params.speed_drop * jnp.abs(u)) * go
-        om = -params.turn_rate * u * go
+        drive, g = state.drive, go
+        if self.speed_lag:
+            g, drive = lagged_drive(state.drive, go, params.speed_lag, self.dt)
+        v = params.speed * (1.0 - params.speed_drop * jnp.abs(u)) * g
+        om = -params.turn_rate * u * g
         nx = state.x + v * jnp.cos(state.psi) * self.dt
         ny = state.y + v * jnp.sin(state.psi) * self.dt
         psi = state.psi + om * self.dt
@@ -63,9 +81,9 @@ class KinematicBody:
             psi = psi + jnp.where(touching, params.contact_turn_rate * sin_phi * go * self.dt, 0.0)
         if self.collision == "slide":
             sx, sy = geometry.slide(self.obstacles, state.x, state.y, nx, ny, self.body_radius)
-            return KinState(sx, sy, psi)
+            return KinState(sx, sy, psi, drive)
         blocked = geometry.collides(self.obstacles, nx, ny, self.body_radius)
-        return KinState(jnp.where(blocked, state.x, nx), jnp.where(blocked, state.y, ny), psi)
+        return KinState(jnp.where(blocked, state.x, nx), jnp.where(blocked, state.y, ny), psi, drive)
 
     def pose(self, state: KinState):
         return state.x, state.y, state.psi
