@@ -26,6 +26,8 @@ from typing import Any, Optional
 
 import yaml
 
+from lmnav.safeio import InputError, load_yaml_file, load_yaml_text, parse_number, safe_name
+
 __all__ = [
     "ConfigError",
     "Config",
@@ -278,12 +280,12 @@ def _type_name(tp) -> str:
 
 
 def _parse_number(value, path):
+    """A number field written as text: whitelisted arithmetic only (lmnav.safeio.parse_number)."""
     if isinstance(value, str):
-        s = value.strip().lower().replace(" ", "")
         try:
-            return float(eval(s, {"__builtins__": {}}, {"pi": math.pi}))  # noqa: S307 - no builtins, only pi
-        except Exception:
-            raise ConfigError(f"{path}: expected a number, got {value!r}") from None
+            return parse_number(value, path)
+        except InputError as e:
+            raise ConfigError(str(e)) from None
     return value
 
 
@@ -311,6 +313,8 @@ def _convert(tp, value, path):
         value = _parse_number(value, path)
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise ConfigError(f"{path}: expected a number, got {type(value).__name__} {value!r}")
+        if isinstance(value, int) and abs(value) > 1e300:
+            raise ConfigError(f"{path}: must be finite, got an integer of {len(str(abs(value)))} digits")
         if not math.isfinite(float(value)):
             raise ConfigError(f"{path}: must be finite, got {value!r}")
         return float(value)
@@ -413,6 +417,32 @@ def _point_in_box(px, py, box: BoxCfg, margin=0.0) -> bool:
     return math.hypot(lx - qx, ly - qy) < margin or (abs(lx) <= box.size[0] / 2 and abs(ly) <= box.size[1] / 2)
 
 
+def _check_targets(a: ArenaCfg) -> None:
+    """Subgoals and goals lie inside the arena walls and outside every box (else no trial can
+    reach them). Transmitters and unused landmarks may lie anywhere (Exp. 2's are outside)."""
+    for i, lm in enumerate(a.landmarks):
+        if lm.role not in ("subgoal", "goal"):
+            continue
+        px, py = lm.position
+        if not (a.x_range[0] < px < a.x_range[1] and a.y_range[0] < py < a.y_range[1]):
+            raise ConfigError(f"arena.landmarks[{i}].position: {lm.role} {lm.name!r} at ({px}, {py}) is outside "
+                              f"the arena (x {a.x_range[0]}..{a.x_range[1]}, y {a.y_range[0]}..{a.y_range[1]})")
+        for j, b in enumerate(a.boxes):
+            if _point_in_box(px, py, b):
+                raise ConfigError(f"arena.landmarks[{i}].position: {lm.role} {lm.name!r} at ({px}, {py}) is "
+                                  f"inside arena.boxes[{j}]")
+
+
+def _check_condition_names(names) -> None:
+    """Condition names become file names (lmnav.safeio.safe_name): two may not map to one file."""
+    seen: dict = {}
+    for n in names:
+        k = safe_name(n)
+        if k in seen:
+            raise ConfigError(f"conditions.{n}: its file name {k!r} is the same as that of condition {seen[k]!r}")
+        seen[k] = n
+
+
 def validate(cfg: Config) -> Config:
     a = cfg.arena
     if not a.x_range[0] < a.x_range[1]:
@@ -436,6 +466,7 @@ def validate(cfg: Config) -> Config:
     for i, b in enumerate(a.boxes):
         if b.size[0] <= 0 or b.size[1] <= 0:
             raise ConfigError(f"arena.boxes[{i}].size: both sides must be > 0")
+    _check_targets(a)
     x0, y0, _ = cfg.robot.start
     r = cfg.robot.body_radius
     if not (a.x_range[0] + r <= x0 <= a.x_range[1] - r and a.y_range[0] + r <= y0 <= a.y_range[1] - r):
@@ -472,6 +503,7 @@ def validate(cfg: Config) -> Config:
                 raise ConfigError(f"learning.{k}.name: replay 'sequential' applies plain per-sample SGD; "
                                   f"use replay: frozen_sum for other optax transformations")
     cond_names = [c for c, _ in cfg.conditions]
+    _check_condition_names(cond_names)
     for cname, ov in cfg.conditions:
         try:
             apply_overrides(cfg, [f"{k}={_yaml_dump_scalar(v)}" for k, v in ov], check_conditions=False)
@@ -517,8 +549,12 @@ def config_to_dict(obj) -> Any:
 def resolve_config_path(name_or_path: str | os.PathLike) -> Path:
     p = Path(name_or_path)
     if p.suffix in (".yaml", ".yml") or p.exists():
-        if not p.is_file():
+        if p.is_dir():
+            raise ConfigError(f"config: {str(p)!r} is a directory, not a YAML file")
+        if not p.exists():
             raise ConfigError(f"config: no such file {str(p)!r}")
+        if not p.is_file():
+            raise ConfigError(f"config: {str(p)!r} is not a regular file")
         return p
     for d in (CONFIG_DIR, _PACKAGED_CONFIGS):
         cand = d / f"{name_or_path}.yaml"
@@ -529,15 +565,11 @@ def resolve_config_path(name_or_path: str | os.PathLike) -> Path:
 
 
 def load_yaml(path: Path) -> dict:
+    """Plain data of a config file: size-bounded, no aliases, no duplicate keys (lmnav.safeio)."""
     try:
-        text = path.read_text()
-    except OSError as e:
-        raise ConfigError(f"config: cannot read {str(path)!r}: {e.strerror}") from None
-    try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as e:
-        raise ConfigError(f"config: {path.name} is not valid YAML: {e}") from None
-    return data
+        return load_yaml_file(path, "config")
+    except InputError as e:
+        raise ConfigError(str(e)) from None
 
 
 def load_config(name_or_path: str | os.PathLike, overrides: list[str] | tuple[str, ...] = ()) -> Config:
@@ -598,6 +630,19 @@ def _split_variant(overrides):
     return variant, rest
 
 
+def _override_value(raw: str, key: str):
+    """The value of a ``--set key=value``: YAML plain data through the same safe loader as the
+    files (no aliases, no duplicate keys, bounded); text that is not YAML stays a string."""
+    if raw.strip() == "":
+        return None
+    try:
+        return load_yaml_text(raw, f"--set {key}")
+    except InputError as e:
+        if "not valid YAML" in str(e):
+            return raw
+        raise ConfigError(str(e)) from None
+
+
 def apply_overrides(cfg: Config, overrides, check_conditions=True) -> Config:
     """Return a new config with ``dotted.key=value`` overrides applied (values parsed as YAML).
 
@@ -621,10 +666,7 @@ def apply_overrides(cfg: Config, overrides, check_conditions=True) -> Config:
             raise ConfigError(f"--set {ov!r}: expected key=value")
         key, raw = ov.split("=", 1)
         key = key.strip()
-        try:
-            value = yaml.safe_load(raw) if raw.strip() != "" else None
-        except yaml.YAMLError:
-            value = raw
+        value = _override_value(raw, key)
         _set_path(data, key.split("."), value, key)
     new = _build(Config, data, "")
     return validate(new) if check_conditions else new
