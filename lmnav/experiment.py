@@ -76,9 +76,99 @@ def _concat_params(ps: list[Params]) -> Params:
     return jax.tree_util.tree_map(lambda *xs: jnp.concatenate(xs), *ps)
 
 
-def seed_keys(seed: int, n: int) -> jnp.ndarray:
+def seed_keys(seed: int, n: int, first: int = 0) -> jnp.ndarray:
+    """Keys of seeds ``first .. first + n - 1``: fold_in(PRNGKey(seed), i) (only those n are built)."""
+    if not 0 <= first and first + n <= 2**31 - 1:
+        raise ConfigError(f"seeds: seed numbers must lie in 0..{2**31 - 2}, got {first}..{first + n - 1}")
     base = jax.random.PRNGKey(seed)
-    return jax.vmap(lambda i: jax.random.fold_in(base, i))(jnp.arange(n))
+    return jax.vmap(lambda i: jax.random.fold_in(base, i))(jnp.arange(first, first + n))
+
+
+# --------------------------------------------------------------------------------------------
+# Resource bound: every entry point that builds lanes (prepare, sweep.plan) asks check_lanes first
+# --------------------------------------------------------------------------------------------
+
+MAX_LANES = 1 << 20  # hard cap on the lanes of one batched call, whatever the memory
+MEMORY_FACTOR = 4  # live copies of the batched state in a chunked run (full, taken part, chunk out, put)
+
+
+def _tree_bytes(tree) -> int:
+    return int(sum(int(np.prod(leaf.shape, dtype=np.int64)) * np.dtype(leaf.dtype).itemsize
+                   for leaf in jax.tree_util.tree_leaves(tree)))
+
+
+_LANE_BYTES: dict = {}
+
+
+def lane_bytes(static: Static, params_row: Params, body=None) -> int:
+    """Bytes of one lane's loop state + params + key, from ``jax.eval_shape`` of the vmapped init
+    on a batch of one (nothing is allocated). Cached per static setting (kinematic body)."""
+    key = static if body is None else None
+    if key is not None and key in _LANE_BYTES:
+        return _LANE_BYTES[key]
+    sds = lambda x: jax.ShapeDtypeStruct((1,) + jnp.shape(x), jnp.asarray(x).dtype)  # noqa: E731
+    ps = jax.tree_util.tree_map(sds, params_row)
+    vinit = loop.make_batch(static, body)[0]
+    state = jax.eval_shape(vinit, jax.ShapeDtypeStruct((1, 2), jnp.uint32), ps)
+    n = _tree_bytes(state) + _tree_bytes(ps) + 8
+    if key is not None:
+        _LANE_BYTES[key] = n
+    return n
+
+
+def available_memory(n_devices: int = 1) -> Optional[int]:
+    """Bytes free for new arrays: host RAM (MemAvailable, within a cgroup limit) on CPU, else the
+    free memory of the first ``n_devices`` accelerators; None when unknown."""
+    dev = jax.local_devices()
+    if dev and dev[0].platform != "cpu":
+        free = 0
+        for d in dev[:max(1, n_devices)]:
+            try:
+                st = d.memory_stats() or {}
+            except Exception:  # noqa: BLE001 - a backend without memory stats
+                return None
+            if "bytes_limit" not in st:
+                return None
+            free += int(st["bytes_limit"]) - int(st.get("bytes_in_use", 0))
+        return free
+    avail = None
+    try:
+        with open("/proc/meminfo") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    avail = int(line.split()[1]) * 1024
+    except OSError:
+        pass
+    try:  # a container's cgroup (v2) limit
+        lim = open("/sys/fs/cgroup/memory.max").read().strip()
+        cur = int(open("/sys/fs/cgroup/memory.current").read().strip())
+        if lim != "max":
+            free = int(lim) - cur
+            avail = free if avail is None else min(avail, free)
+    except (OSError, ValueError):
+        pass
+    return avail
+
+
+def _gib(n: float) -> str:
+    return f"{n / 2**30:.1f} GiB" if n >= 2**30 else f"{n / 2**20:.1f} MiB"
+
+
+def check_lanes(n_lanes: int, static: Static, params_row: Params, what: str = "--seeds", body=None,
+                n_devices: int = 1) -> None:
+    """THE resource check before anything is allocated for ``n_lanes`` lanes: refuse (ConfigError,
+    exit 2 in the CLIs) above :data:`MAX_LANES`, or when MEMORY_FACTOR x the per-lane bytes
+    (:func:`lane_bytes`) times the lanes exceeds the memory available now."""
+    n_lanes = int(n_lanes)
+    if n_lanes > MAX_LANES:
+        raise ConfigError(f"{what}: {n_lanes:,} lanes is more than the cap of {MAX_LANES:,} lanes per batched call "
+                          "(split the study, e.g. experiments.ablations --seed-range)")
+    per = lane_bytes(static, params_row, body)
+    need = MEMORY_FACTOR * per * n_lanes
+    avail = available_memory(n_devices)
+    if avail is not None and need > avail:
+        raise ConfigError(f"{what}: {n_lanes:,} lanes need about {_gib(need)} ({MEMORY_FACTOR} x {per / 1024:.0f} KiB "
+                          f"per lane), more than the {_gib(avail)} available; use fewer seeds / a smaller grid")
 
 
 def prepare(cfg: Config, seeds: Optional[int] = None, seed: int = 0, conditions: Optional[list[str]] = None,
@@ -96,8 +186,11 @@ def prepare(cfg: Config, seeds: Optional[int] = None, seed: int = 0, conditions:
     for name, c in cc[1:]:
         if static_from_config(c) != static:
             raise ConfigError(f"conditions.{name}: changes a static setting; conditions may only change traced values")
+    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1 or first_seed < 0:
+        raise ConfigError(f"seeds: must be a whole number >= 1, got {n!r}")
+    check_lanes(n * len(cc), static, params_from_config(cc[0][1]), "--seeds")
     ps, conds, sds = [], [], []
-    keys = seed_keys(seed, first_seed + n)[first_seed:]
+    keys = seed_keys(seed, n, first_seed)
     for name, c in cc:
         p = params_from_config(c)  # one row per condition, repeated for its n seeds
         ps.append(jax.tree_util.tree_map(lambda x: jnp.broadcast_to(jnp.asarray(x), (n,) + jnp.shape(x)), p))
@@ -220,8 +313,10 @@ def run_study(cfg: Config, seeds: Optional[int] = None, seed: int = 0, physics: 
         from lmnav.envs.physics import make_body
 
         body = make_body(batch.static, physics)
-    runner = Runner(batch.static, body, record_weights)
     B = int(batch.keys.shape[0])
+    if body is not None and state is None:  # a physics body enlarges the state: check with it
+        check_lanes(B, batch.static, jax.tree_util.tree_map(lambda a: a[0], batch.params), "--seeds", body=body)
+    runner = Runner(batch.static, body, record_weights)
     t0 = time.perf_counter()
     full = runner.init(batch.keys, batch.params) if state is None else state
     k = jnp.asarray(chunk_steps, jnp.int32)

@@ -203,6 +203,8 @@ def _parse_values(key: str, rhs) -> tuple[float, ...]:
                 raise ConfigError(f"{key}: NUM must be a whole number, got {parts[2]!r}") from None
             if num < 1:
                 raise ConfigError(f"{key}: empty range (NUM must be >= 1, got {num})")
+            if num > experiment.MAX_LANES:
+                raise ConfigError(f"{key}: NUM {num:,} is more than the cap of {experiment.MAX_LANES:,} lanes")
             return tuple(_clean(v) for v in np.linspace(start, stop, num))
         items = [p.strip() for p in s.split(",")]
         if any(not p for p in items):
@@ -295,6 +297,8 @@ def sample(n: int, ranges: Mapping[str, tuple[float, float]], seed: int = 0) -> 
         raise ConfigError(f"sample: n must be a whole number >= 1, got {n!r}")
     if not ranges:
         raise ConfigError("sample: no parameter ranges given")
+    if n > experiment.MAX_LANES:
+        raise ConfigError(f"sample: {n:,} configurations is more than the cap of {experiment.MAX_LANES:,} lanes")
     keys, bounds = [], []
     for k, r in ranges.items():
         kk = resolve_key(k)
@@ -418,6 +422,8 @@ def plan(cfg: Config, grid_or_configs, seeds: Optional[int] = None, seed: int = 
             raise ConfigError(f"condition: unknown {unknown or want} (have: {', '.join(names)})")
         cc = [(c, k) for c, k in cc if c in want]
     static = static_from_config(cc[0][1])
+    experiment.check_lanes(len(spec) * n * len(cc), static, params_from_config(cc[0][1]),
+                           "sweep (configurations x seeds x conditions)")
     pts = spec.points()
     conds, points, ps = [], [], []
     for cname, ccfg in cc:
