@@ -40,6 +40,7 @@ import numpy as np
 from lmnav import experiment, loop
 from lmnav.config import Config, config_to_dict
 from lmnav.experiment import StudyResult
+from lmnav.safeio import out_file, safe_name  # noqa: F401 - safe_name: re-exported (one place: lmnav.safeio)
 
 FORMAT = "lmnav-study-v2"
 POLICIES_FORMAT = "lmnav-study-policies-1"
@@ -172,16 +173,6 @@ def quiet_async_noise(wait_on_error_s: float = 0.5):
 def _short(e, limit: int = 260) -> str:
     text = " ".join(str(e).split())
     return text if len(text) <= limit else text[: limit - 5] + " ...)"
-
-
-def safe_name(name: str) -> str:
-    """A file-name component from a config-defined name (a condition): letters, digits, '.', '_'
-    and '-' only, no leading dot, so that no config can make lmnav write outside the output
-    directory given on the command line."""
-    import re
-
-    out = re.sub(r"[^A-Za-z0-9_.-]", "_", str(name)).lstrip(".")
-    return out or "_"
 
 
 def _older_hint(d: Path, step: int) -> str:
@@ -523,24 +514,32 @@ def policies_meta(cfg: Config, res: StudyResult) -> dict:
 
 def write_outputs(cfg: Config, res: StudyResult, out: Path, figures: bool = True, body=None,
                   log: Optional[Callable[[str], None]] = None) -> list[Path]:
-    """stats.json, trials.csv, tests.csv, policies/ (weights + centre0 of every lane), figures.
+    """stats.json, trials.csv, tests.csv, policies/ (weights + centre0 of every lane), figures,
+    then manifest.json.
 
     Every file is written atomically (temporary file + rename; orbax commits its directories
     the same way). stats.json is written first and rewritten with the trace check after the
-    figures.
+    figures. The old manifest is removed first and the new one (the run id of stats.json and the
+    policies, the sha256 of every file) written last: a folder without one was not finished, and
+    a file whose hash differs is another run's (``lmnav.io.results.verify_outputs``).
     """
     from lmnav.io import checkpoint as ckpt
     from lmnav.io import results as rio
 
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    files = [rio.write_stats(out, stats_payload(cfg, res))]
+    out = rio.begin_outputs(out)  # no manifest until every file of this run is written
+    run_id = rio.new_run_id()
+
+    def stats():
+        return rio.write_stats(out, {**stats_payload(cfg, res), "run_id": run_id})
+
+    files = [stats()]
     files.append(rio.atomic_write_text(out / rio.TRIALS_FILE, trials_csv_text(res)))
     files.append(rio.atomic_write_text(out / TESTS_FILE, tests_csv_text(cfg, res)))
-    files.append(ckpt.save_policies(out / "policies", res.weights, policies_meta(cfg, res)))
+    files.append(ckpt.save_policies(out / "policies", res.weights, {**policies_meta(cfg, res), "run_id": run_id}))
     if figures:
         files.extend(write_figures(cfg, res, out, body=body, log=log))
-        rio.write_stats(out, stats_payload(cfg, res))
+        stats()
+    files.append(rio.finish_outputs(out, run_id, files, experiment=cfg.name))
     return files
 
 
@@ -623,7 +622,7 @@ def write_figures(cfg: Config, res: StudyResult, out: Path, body=None,
     summ = condition_summaries(res)
     for c in res.condition_names:
         pv = dict(cfg.paper).get(c)
-        files.append(plots.plot_histogram(summ[c]["trials"], out / f"hist_{safe_name(c)}.png",
+        files.append(plots.plot_histogram(summ[c]["trials"], out_file(out, f"hist_{c}.png"),
                                           paper_mean=pv.mean if pv else None, paper_sd=pv.sd if pv else None,
                                           title=f"{cfg.name} {c}: trials to convergence"))
     if len(res.condition_names) > 1:

@@ -190,7 +190,70 @@ def latest_step(directory: str | os.PathLike) -> Optional[int]:
     return steps[-1] if steps else None
 
 
+@contextmanager
+def _quiet_orbax_logs():
+    """orbax logs each failed worker thread's exception (with its traceback) on the 'absl' logger
+    before the save raises; the raised error is reported once, as one line, by the caller."""
+    import logging
+
+    lg = logging.getLogger("absl")
+    old = lg.level
+    lg.setLevel(logging.CRITICAL)
+    try:
+        yield
+    finally:
+        lg.setLevel(old)
+
+
+def _os_reason(e: BaseException) -> str:
+    """'No space left on device' from an OSError or a tensorstore message in ``e``'s chain."""
+    import errno as _errno
+    import re
+
+    seen = e
+    while seen is not None:
+        if isinstance(seen, OSError) and seen.strerror:
+            return seen.strerror
+        m = re.search(r"os_error_code='?(\d+)", str(seen))
+        if m:
+            return os.strerror(int(m.group(1)))
+        if "No space left on device" in str(seen):
+            return os.strerror(_errno.ENOSPC)
+        seen = seen.__cause__ or seen.__context__
+    text = " ".join(str(e).split())
+    return f"{type(e).__name__}: {text[:200]}"
+
+
+def _remove_tmp(directory: Path, step: int) -> None:
+    """Remove what a failed save of ``step`` left: orbax's '<step>.orbax-checkpoint-tmp*' folders."""
+    import shutil
+
+    if not directory.is_dir():
+        return
+    for p in directory.iterdir():
+        if p.name.startswith(f"{step}.orbax-checkpoint-tmp"):
+            shutil.rmtree(p, ignore_errors=True)
+
+
 def _save_items(directory: Path, step: int, arrays: list[np.ndarray], meta_json: dict, keep: int) -> None:
+    """Save one step; on any failure (a full disk, a read-only folder) remove the partial step (and
+    the folder if this call created it) and raise CheckpointError naming the folder and the cause."""
+    created = not directory.exists()
+    try:
+        with _quiet_orbax_logs():
+            _save_items_orbax(directory, step, arrays, meta_json, keep)
+    except CheckpointError:
+        raise
+    except (Exception, KeyboardInterrupt) as e:
+        _remove_tmp(directory, step)
+        if created and directory.is_dir() and not any(directory.iterdir()):
+            directory.rmdir()
+        if isinstance(e, KeyboardInterrupt):
+            raise
+        raise CheckpointError(f"cannot write {directory / str(step)}: {_os_reason(e)}") from None
+
+
+def _save_items_orbax(directory: Path, step: int, arrays: list[np.ndarray], meta_json: dict, keep: int) -> None:
     items = {_leaf_name(i): a for i, a in enumerate(arrays) if a.size > 0}
     if not items:  # orbax cannot write an empty tree: keep a placeholder
         items = {"_empty": np.zeros((1,), np.uint8)}
@@ -222,6 +285,7 @@ def _pick_step(directory: Path, step: Optional[int]) -> int:
 
 
 def _restore_meta(directory: Path, step: int, fmt: str) -> dict:
+    _check_meta_size(directory, step)
     try:
         with _manager(directory) as mgr:
             got = mgr.restore(step, args=ocp.args.Composite(**{_META: ocp.args.JsonRestore()}))
@@ -237,7 +301,48 @@ def _restore_meta(directory: Path, step: int, fmt: str) -> dict:
             f"checkpoint {directory}/{step} is corrupt or not an lmnav checkpoint (metadata format "
             f"{meta.get('format') if isinstance(meta, dict) else type(meta).__name__!r}, expected {fmt!r})"
         )
+    _check_records(directory, step, meta["leaves"])
     return meta
+
+
+MAX_META_BYTES = 256 << 20  # the JSON metadata of one step (a policies file of 1M lanes: ~60 MB)
+
+
+def _check_meta_size(directory: Path, step: int) -> None:
+    """Refuse, before orbax reads it, a metadata folder larger than MAX_META_BYTES."""
+    d = directory / str(step) / _META
+    total = sum(p.stat().st_size for p in d.rglob("*") if p.is_file()) if d.is_dir() else 0
+    if total > MAX_META_BYTES:
+        raise CheckpointError(f"checkpoint {directory}/{step}: metadata of {total} bytes, more than the limit of "
+                              f"{MAX_META_BYTES} (not an lmnav checkpoint?)")
+
+
+def _check_records(directory: Path, step: int, records) -> None:
+    """Every leaf record is plain data naming a numeric dtype and a shape whose bytes are bounded:
+    a tampered record can neither ask for an object array nor allocate without bound."""
+    where = f"checkpoint {directory}/{step} is corrupt"
+    total = 0
+    for i, r in enumerate(records):
+        if not isinstance(r, dict) or not isinstance(r.get("path"), str) or not isinstance(r.get("sha256"), str):
+            raise CheckpointError(f"{where}: leaf record {i} is malformed")
+        try:
+            dt = np.dtype(r.get("dtype"))
+        except (TypeError, ValueError):
+            raise CheckpointError(f"{where}: leaf {r['path']} has dtype {r.get('dtype')!r}") from None
+        if dt.kind not in "biuf" or dt.itemsize > 16:
+            raise CheckpointError(f"{where}: leaf {r['path']} has a non-numeric dtype {dt}")
+        shape = r.get("shape")
+        if not isinstance(shape, list) or len(shape) > 32 or not all(
+                isinstance(n, int) and not isinstance(n, bool) and 0 <= n < 2**40 for n in shape):
+            raise CheckpointError(f"{where}: leaf {r['path']} has shape {shape!r}")
+        total += int(np.prod(shape, dtype=object)) * dt.itemsize
+        if r.get("key_impl") is not None and not isinstance(r.get("key_impl"), str):
+            raise CheckpointError(f"{where}: leaf {r['path']} has key_impl {r.get('key_impl')!r}")
+    from lmnav.experiment import available_memory
+
+    avail = available_memory()
+    if avail is not None and total > avail:
+        raise CheckpointError(f"{where}: its leaves claim {total} bytes, more than the memory available")
 
 
 def _restore_arrays(directory: Path, step: int, records: list[dict]) -> list[np.ndarray]:

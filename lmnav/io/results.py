@@ -39,6 +39,11 @@ __all__ = [
     "format_table",
     "STATS_FILE",
     "TRIALS_FILE",
+    "MANIFEST_FILE",
+    "new_run_id",
+    "begin_outputs",
+    "finish_outputs",
+    "verify_outputs",
 ]
 
 STATS_FILE = "stats.json"
@@ -75,12 +80,15 @@ def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> Path:
     if not isinstance(data, (bytes, bytearray, memoryview)):
         raise TypeError(f"atomic_write_bytes: expected bytes, got {type(data).__name__}")
     parent = path.parent
-    parent.mkdir(parents=True, exist_ok=True)
     try:
-        mode = path.stat().st_mode & 0o7777
-    except FileNotFoundError:
-        mode = 0o644
-    fd, tmp = tempfile.mkstemp(dir=parent, prefix=f".{path.name}.", suffix=".tmp")
+        parent.mkdir(parents=True, exist_ok=True)
+        try:
+            mode = path.stat().st_mode & 0o7777
+        except FileNotFoundError:
+            mode = 0o644
+        fd, tmp = tempfile.mkstemp(dir=parent, prefix=f".{path.name}.", suffix=".tmp")
+    except OSError as e:  # name the file (a full disk, a read-only folder): one line in the CLIs
+        raise OSError(e.errno, e.strerror or str(e), str(path)) from None
     try:
         with os.fdopen(fd, "wb") as f:
             f.write(data)
@@ -88,11 +96,13 @@ def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> Path:
             os.fsync(f.fileno())
         os.chmod(tmp, mode)
         os.replace(tmp, path)
-    except BaseException:
+    except BaseException as e:
         try:
             os.unlink(tmp)
         except FileNotFoundError:
             pass
+        if isinstance(e, OSError):
+            raise OSError(e.errno, e.strerror or str(e), str(path)) from None
         raise
     _fsync_dir(parent)
     return path
@@ -103,6 +113,91 @@ def atomic_write_text(path: str | os.PathLike, text: str, encoding: str = "utf-8
     if not isinstance(text, str):
         raise TypeError(f"atomic_write_text: expected str, got {type(text).__name__}")
     return atomic_write_bytes(path, text.encode(encoding))
+
+
+# --------------------------------------------------------------------------------------------
+# One run's output folder: run id + manifest written last (issue 23, case 10)
+# --------------------------------------------------------------------------------------------
+
+MANIFEST_FILE = "manifest.json"
+MANIFEST_FORMAT = "lmnav-manifest-1"
+
+
+def new_run_id() -> str:
+    """A fresh id for one run's outputs: UTC time + 8 random hex digits."""
+    import datetime
+    import secrets
+
+    return datetime.datetime.now(datetime.timezone.utc).strftime("%Y%m%dT%H%M%SZ") + "-" + secrets.token_hex(4)
+
+
+def begin_outputs(out: str | os.PathLike) -> Path:
+    """Start writing a run's outputs into ``out``: create it and remove its manifest, so that from
+    now until :func:`finish_outputs` the folder reads as incomplete (a kill -9 cannot leave a
+    manifest that vouches for a mix of two runs). Returns the folder."""
+    out = Path(out)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        (out / MANIFEST_FILE).unlink(missing_ok=True)
+    except OSError as e:
+        raise OSError(e.errno, e.strerror or str(e), str(out / MANIFEST_FILE)) from None
+    _fsync_dir(out)
+    return out
+
+
+def _file_digest(p: Path) -> str:
+    import hashlib
+
+    h = hashlib.sha256()
+    with open(p, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def _files_under(out: Path, files: Iterable) -> list[Path]:
+    root = out.resolve()
+    found = []
+    for f in files:
+        p = Path(f).resolve()
+        for q in (sorted(x for x in p.rglob("*") if x.is_file()) if p.is_dir() else [p]):
+            if q.is_relative_to(root) and q not in found:
+                found.append(q)
+    return found
+
+
+def finish_outputs(out: str | os.PathLike, run_id: str, files: Iterable, **info) -> Path:
+    """Write ``out/manifest.json`` LAST: the run id and the sha256 and size of every file of this
+    run (folders such as ``policies/`` are listed file by file). The folder is complete and of one
+    run exactly when the manifest exists and :func:`verify_outputs` finds nothing wrong."""
+    out = Path(out)
+    root = out.resolve()
+    entries = {str(q.relative_to(root)): {"sha256": _file_digest(q), "bytes": q.stat().st_size}
+               for q in _files_under(out, files)}
+    payload = {"format": MANIFEST_FORMAT, "run_id": run_id, "files": entries, **info}
+    return atomic_write_text(out / MANIFEST_FILE, dumps_json(payload))
+
+
+def verify_outputs(out: str | os.PathLike) -> tuple[Optional[str], list[str]]:
+    """(run id, problems) of an output folder: problems name a missing manifest (an interrupted
+    or older write) and every listed file that is missing or whose bytes differ (another run's)."""
+    out = Path(out)
+    m = out / MANIFEST_FILE
+    if not m.is_file():
+        return None, [f"{m}: missing (the run that wrote {out} did not finish)"]
+    try:
+        man = json.loads(m.read_text())
+        run_id, entries = man["run_id"], dict(man["files"])
+    except (OSError, ValueError, KeyError, TypeError) as e:
+        return None, [f"{m}: unreadable ({type(e).__name__})"]
+    problems = []
+    for name, rec in entries.items():
+        p = out / name
+        if not p.is_file():
+            problems.append(f"{name}: missing")
+        elif _file_digest(p) != rec.get("sha256"):
+            problems.append(f"{name}: not the file of run {run_id}")
+    return run_id, problems
 
 
 # --------------------------------------------------------------------------------------------
