@@ -28,6 +28,97 @@ def parse_sets(sets):
     return out
 
 
+# Bounds of the integer options, by argparse dest (checked by check_args before any work).
+INT_BOUNDS = {
+    "seeds": (1, 1 << 20), "seed": (-(2**31), 2**32 - 1), "chunk_steps": (1, 2**31 - 1), "keep": (1, 10_000),
+    "stop_after_chunks": (1, 2**31 - 1), "sample": (1, 1 << 20), "sample_seed": (0, 2**32 - 1),
+    "devices": (1, 4096), "max_steps": (1, 2**31 - 1), "key": (-(2**31), 2**32 - 1), "steps": (1, 2**31 - 1),
+    "epoch_cap": (1, 1_000_000), "repeats": (1, 10_000), "warmup": (0, 2**31 - 1), "loop_lanes": (1, 1 << 20),
+    "loop_steps": (1, 2**31 - 1), "numpy_steps": (1, 2**31 - 1), "seeds_stats": (1, 1 << 20),
+    "mjx_breakdown": (1, 1 << 20), "lane": (0, 1 << 20),
+}
+
+
+def check_args(args) -> None:
+    """The integer options of any CLI within their bounds (INT_BOUNDS), a one-line error if not,
+    so that no option reaches an int32 conversion or an allocation unchecked."""
+    for name, (lo, hi) in INT_BOUNDS.items():
+        v = getattr(args, name, None)
+        if v is None or isinstance(v, bool) or not isinstance(v, int):
+            continue
+        if not lo <= v <= hi:
+            fail(f"--{name.replace('_', '-')}: must lie in {lo}..{hi:,}, got {v:,}")
+
+
+def _nearest_existing(p: Path) -> Path:
+    q = p.absolute()
+    while not q.exists() and q != q.parent:
+        q = q.parent
+    return q
+
+
+def _probe_writable(p: Path, flag: str, target: Path) -> None:
+    """Create and remove a file in the existing directory ``p`` (root ignores mode bits, a
+    read-only mount or a full inode table does not: only a real write tells)."""
+    import os
+    import tempfile
+
+    if not p.is_dir():
+        fail(f"{flag}: cannot create {target}: {p} is not a directory")
+    try:
+        fd, tmp = tempfile.mkstemp(dir=p, prefix=".lmnav-write-check-")
+        os.close(fd)
+        os.unlink(tmp)
+    except OSError as e:
+        fail(f"{flag}: {target} is not writable ({e.strerror or e})")
+
+
+def check_out_dir(path, flag: str = "--out") -> None:
+    """An output folder, checked BEFORE the work: not an existing file, and writable (it, or the
+    nearest existing folder above it where it will be created). Creates nothing."""
+    if path is None:
+        return
+    p = Path(path)
+    if p.exists() and not p.is_dir():
+        fail(f"{flag}: {p} exists and is not a directory")
+    _probe_writable(_nearest_existing(p), flag, p)
+
+
+def check_out_file(path, flag: str) -> None:
+    """An output file (bench --json ...), checked BEFORE the work: not a folder, and its folder
+    (or the nearest existing one above it) writable. Creates nothing."""
+    if path is None:
+        return
+    p = Path(path)
+    if p.is_dir():
+        fail(f"{flag}: {p} is a directory; give a file name")
+    if p.exists() and not p.is_file():
+        fail(f"{flag}: {p} is not a regular file")
+    _probe_writable(_nearest_existing(p.parent), flag, p)
+
+
+def check_disjoint(a, flag_a: str, b, flag_b: str) -> None:
+    """Refuse two folders of which one is, contains or lies inside the other (e.g. a checkpoint
+    folder inside --out: the policies save keeps one step and would delete the checkpoints)."""
+    if a is None or b is None:
+        return
+    pa, pb = Path(a).resolve(), Path(b).resolve()
+    if pa == pb:
+        fail(f"{flag_a} and {flag_b} are the same folder ({pa}); give two separate folders")
+    if pa.is_relative_to(pb):
+        fail(f"{flag_a} {a} lies inside {flag_b} {b}; give two separate folders")
+    if pb.is_relative_to(pa):
+        fail(f"{flag_b} {b} lies inside {flag_a} {a}; give two separate folders")
+
+
+def check_lane_count(cfg, n_lanes: int, flag: str) -> None:
+    """Refuse, before any work, a lane count that will not fit (lmnav.experiment.check_lanes)."""
+    from lmnav.experiment import check_lanes
+    from lmnav.params import params_from_config, static_from_config
+
+    check_lanes(n_lanes, static_from_config(cfg), params_from_config(cfg), flag)
+
+
 def check_dir_arg(path, flag: str, must_exist: bool = False) -> None:
     """A directory argument: refuse an existing non-directory (and a missing one if must_exist)."""
     if path is None:
@@ -48,18 +139,24 @@ def run_guarded(fn) -> int:
     """Run fn() -> exit code; user errors (CLIError, ConfigError, CheckpointError, OSError) print
     'error: ...' on one line and return 2; Ctrl-C returns 130."""
     from lmnav.config import ConfigError
+    from lmnav.safeio import InputError
 
     try:
         return fn()
-    except (CLIError, ConfigError) as e:
+    except (CLIError, ConfigError, InputError) as e:
         print(f"error: {_one_line(e)}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("aborted", file=sys.stderr)
         return 130
-    except OSError as e:  # cannot read or write a file given on the command line
-        where = f" {e.filename}" if getattr(e, "filename", None) else ""
-        print(f"error: {e.strerror or _one_line(e)}{where}", file=sys.stderr)
+    except OSError as e:  # cannot read or write a file (a full disk, a read-only folder): name it
+        if getattr(e, "filename", None):
+            print(f"error: {e.filename}: {e.strerror or _one_line(e)}", file=sys.stderr)
+        else:
+            print(f"error: {e.strerror or _one_line(e)}", file=sys.stderr)
+        return 2
+    except MemoryError:
+        print("error: out of memory (use fewer seeds / lanes)", file=sys.stderr)
         return 2
     except Exception as e:  # errors from checkpoints that carry a user-facing message
         from lmnav.io.checkpoint import CheckpointError
@@ -76,6 +173,7 @@ def write_json_report(path, obj) -> None:
         return
     import json
 
-    with open(path, "w") as f:
-        json.dump(obj, f, indent=1, default=float)
+    from lmnav.io.results import atomic_write_text
+
+    atomic_write_text(path, json.dumps(obj, indent=1, default=float))
     print(f"wrote {path}")

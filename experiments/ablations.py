@@ -35,7 +35,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from experiments._cli import fail, parse_sets, run_guarded
+from experiments._cli import check_args, check_out_dir, fail, parse_sets, run_guarded
 
 
 def variants_for(cfg) -> dict:
@@ -76,18 +76,28 @@ def variant_config(cfg, overrides, condition=None):
 
 
 def build_parser():
-    ap = argparse.ArgumentParser(prog="python -m experiments.ablations", description=__doc__.split("\n\n")[0])
-    ap.add_argument("experiment")
-    ap.add_argument("--seeds", type=int, default=None, help=f"seeds per variant (default {DEFAULT_SEEDS})")
-    ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--seed-range", default=None, metavar="A:B", help="run seeds A..B-1 only")
-    ap.add_argument("--out", type=Path, default=None)
-    ap.add_argument("--only", action="append", default=None, help="run only these variants (repeatable)")
+    ap = argparse.ArgumentParser(prog="python -m experiments.ablations", description=__doc__.split("\n\n")[0],
+                                 formatter_class=argparse.RawDescriptionHelpFormatter,
+                                 epilog="\n\n".join(__doc__.split("\n\n")[1:]))
+    ap.add_argument("experiment", help="exp1, exp2, exp3 or a path to a YAML task file")
+    ap.add_argument("--seeds", type=int, default=None,
+                    help=f"seeds per variant (default {DEFAULT_SEEDS}); excludes --seed-range")
+    ap.add_argument("--seed", type=int, default=0, help="base PRNG seed: seed i uses fold_in(PRNGKey(SEED), i) (default 0)")
+    ap.add_argument("--seed-range", default=None, metavar="A:B",
+                    help="run seeds A..B-1 only (the same keys as in the full run), to spread a study over processes")
+    ap.add_argument("--out", type=Path, default=None,
+                    help="folder for ablations.md/.csv/.png, ablations_lanes.csv and manifest.json (checked "
+                         "writable before the runs)")
+    ap.add_argument("--only", action="append", default=None, metavar="NAME",
+                    help="run only this variant (repeatable; names above)")
     ap.add_argument("--merge", nargs="+", type=Path, default=None, metavar="DIR",
-                    help="combine the ablations_lanes.csv of these output folders (no runs)")
-    ap.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE")
-    ap.add_argument("--chunk-steps", type=int, default=100_000)
-    ap.add_argument("--quiet", action="store_true")
+                    help="combine the ablations_lanes.csv of these output folders into one table (no runs; "
+                         "needs --out)")
+    ap.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE",
+                    help="override a config value for every variant, e.g. --set learning.epoch_cap=300 (repeatable)")
+    ap.add_argument("--chunk-steps", type=int, default=100_000,
+                    help="control steps per jitted chunk (default 100000; progress is shown after each)")
+    ap.add_argument("--quiet", action="store_true", help="no progress output")
     return ap
 
 
@@ -119,6 +129,11 @@ def _main(args) -> int:
 
     if args.seeds is not None and args.seeds < 1:
         fail("--seeds: must be >= 1")
+    check_args(args)
+    check_out_dir(args.out, "--out")  # before the runs
+    from lmnav.io.results import new_run_id
+
+    args.run_id = new_run_id()  # shared by every rewrite of this run's files (manifest.json)
     base = load_config(args.experiment, parse_sets(args.sets))
     cond = base.conditions[0][0]
     if args.merge:
@@ -205,28 +220,37 @@ def _rows(lanes):
 def _read_lanes(dirs):
     import csv
 
+    from lmnav.safeio import InputError, check_file_size
+
     lanes, seen = [], set()
     for d in dirs:
         f = d / "ablations_lanes.csv"
         if not f.is_file():
             fail(f"--merge: {f} not found")
-        with open(f, newline="") as fh:
-            for r in csv.DictReader(fh):
-                key = (r["variant"], int(r["seed"]))
+        try:
+            check_file_size(f, 64 << 20, "--merge")
+        except InputError as e:
+            fail(str(e))
+        with open(f, newline="", encoding="utf-8", errors="replace") as fh:
+            for line, r in enumerate(csv.DictReader(fh), start=2):
+                try:
+                    key = (str(r["variant"]), int(r["seed"]))
+                    rec = dict(variant=key[0], seed=key[1], trials=int(r["trials"]) if r["trials"] else None,
+                               converged=r["converged"] == "True", diverged=r["diverged"] == "True",
+                               w1=float(r["w1"]), wa_absmax=float(r["wa_absmax"]), epochs=int(r["epochs"]),
+                               total_steps=int(r["total_steps"]))
+                except (KeyError, TypeError, ValueError) as e:
+                    fail(f"--merge: {f} line {line}: not an ablations_lanes.csv row ({type(e).__name__}: {e})")
                 if key in seen:
                     fail(f"--merge: variant {key[0]} seed {key[1]} appears twice")
                 seen.add(key)
-                lanes.append(dict(variant=r["variant"], seed=int(r["seed"]),
-                                  trials=int(r["trials"]) if r["trials"] else None,
-                                  converged=r["converged"] == "True", diverged=r["diverged"] == "True",
-                                  w1=float(r["w1"]), wa_absmax=float(r["wa_absmax"]), epochs=int(r["epochs"]),
-                                  total_steps=int(r["total_steps"])))
+                lanes.append(rec)
     lanes.sort(key=lambda r: r["seed"])
     return lanes, {}
 
 
 def _write(args, name, cond, rows, skipped, lanes=None, echo=True) -> int:
-    from lmnav.io.results import atomic_write_text
+    from lmnav.io.results import atomic_write_text, begin_outputs, finish_outputs
 
     md = _markdown(name, cond, rows, skipped)
     if echo:
@@ -234,16 +258,16 @@ def _write(args, name, cond, rows, skipped, lanes=None, echo=True) -> int:
             print(_fmt_row(r), flush=True)
         print(md)
     if args.out is not None:
-        args.out.mkdir(parents=True, exist_ok=True)
-        atomic_write_text(args.out / "ablations.md", md)
+        begin_outputs(args.out)  # no manifest until this rewrite is complete
+        files = [atomic_write_text(args.out / "ablations.md", md)]
         hdr = list(rows[0])
-        atomic_write_text(args.out / "ablations.csv",
-                          ",".join(hdr) + "\n" + "\n".join(",".join("" if r[k] is None else str(r[k]) for k in hdr)
-                                                           for r in rows) + "\n")
+        files.append(atomic_write_text(args.out / "ablations.csv", ",".join(hdr) + "\n" + "\n".join(
+            ",".join("" if r[k] is None else str(r[k]) for k in hdr) for r in rows) + "\n"))
         if lanes:
-            atomic_write_text(args.out / "ablations_lanes.csv", ",".join(LANE_FIELDS) + "\n" + "\n".join(
-                ",".join("" if r[k] is None else str(r[k]) for k in LANE_FIELDS) for r in lanes) + "\n")
-        _bar(rows, args.out / "ablations.png", f"{name} ({cond})")
+            files.append(atomic_write_text(args.out / "ablations_lanes.csv", ",".join(LANE_FIELDS) + "\n" + "\n".join(
+                ",".join("" if r[k] is None else str(r[k]) for k in LANE_FIELDS) for r in lanes) + "\n"))
+        files.append(_bar(rows, args.out / "ablations.png", f"{name} ({cond})"))
+        finish_outputs(args.out, args.run_id, files, experiment=name)
     return 0
 
 
@@ -273,8 +297,8 @@ def _bar(rows, path, title):
     from lmnav.io.plots import plot_condition_bars
 
     label = {r["variant"]: f"{r['variant']}\n{round(r['converged_fraction'] * r['n'])}/{r['n']} conv." for r in rows}
-    plot_condition_bars({label[r["variant"]]: r["mean"] for r in rows}, {label[r["variant"]]: r["sd"] for r in rows},
-                        None, path, title=title)
+    return plot_condition_bars({label[r["variant"]]: r["mean"] for r in rows},
+                               {label[r["variant"]]: r["sd"] for r in rows}, None, path, title=title)
 
 
 if __name__ == "__main__":

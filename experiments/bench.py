@@ -370,7 +370,8 @@ def main(argv=None) -> int:
     ap.add_argument("--json", default=None, metavar="OUT", help="write the results as JSON")
     args = ap.parse_args(argv)
 
-    from experiments._cli import parse_sets, run_guarded, write_json_report
+    from experiments._cli import (check_args, check_lane_count, check_out_file, parse_sets, run_guarded,
+                                  write_json_report)
 
     def run() -> int:
         from experiments._cli import fail
@@ -382,9 +383,12 @@ def main(argv=None) -> int:
             fail(f"--lanes {args.lanes!r}: expected comma-separated integers")
         if not lanes or min(lanes) < 1 or args.steps < 1:
             fail("--lanes and --steps must be positive")
+        check_args(args)
+        check_out_file(args.json, "--json")  # before the benchmark, not after it
         sets = parse_sets(args.set)
         base = load_config(args.experiment, sets)
         cfg = _bench_cfg(args.experiment, sets, args.steps + args.warmup)
+        check_lane_count(cfg, max(lanes + [args.loop_lanes or 1]), "--lanes")
         out = dict(experiment=base.name, args=vars(args), env=_env(), batch=[])
         for n in lanes:
             r = bench_batch(cfg, n, args.steps, args.repeats, args.warmup, args.physics)

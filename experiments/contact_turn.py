@@ -20,7 +20,7 @@ import math
 import sys
 from pathlib import Path
 
-from experiments._cli import fail, run_guarded
+from experiments._cli import check_args, check_out_file, fail, run_guarded
 
 # per robot: start offset from the wall (m), y of the start (m), control steps, default headings
 SETUPS = {"amos": (0.45, -3.0, 600), "nimm": (0.8, -20.0, 200)}
@@ -107,6 +107,8 @@ def fit_rate(cfgs, mjx_psi, steps: int):
 def _main(args) -> int:
     from lmnav.config import apply_overrides, load_config
 
+    check_args(args)
+    check_out_file(args.json, "--json")
     base = load_config(args.experiment)
     kind = base.robot.kind
     off, y0, steps = SETUPS[kind]

@@ -21,7 +21,7 @@ import json
 import sys
 from pathlib import Path
 
-from experiments._cli import fail, run_guarded
+from experiments._cli import check_args, check_out_file, fail, run_guarded
 
 REFERENCE_WIDTH = 17
 
@@ -44,12 +44,18 @@ def main(argv=None) -> int:
 
 
 def _main(args) -> int:
+    check_args(args)
+    check_out_file(args.json, "--json")
     try:
         widths = [int(w) for w in args.widths.split(",") if w.strip()]
     except ValueError:
         fail(f"--widths {args.widths!r}: expected a comma list of integers")
     if not widths or min(widths) < 1:
         fail("--widths: every width must be >= 1")
+    from lmnav.experiment import MAX_LANES
+
+    if max(widths) >= MAX_LANES:
+        fail(f"--widths: every width must be < {MAX_LANES:,}")
     if args.steps < 1:
         fail("--steps: must be >= 1")
     pool = max(max(widths), REFERENCE_WIDTH) + 1

@@ -18,7 +18,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from experiments._cli import check_dir_arg, fail, run_guarded
+from experiments._cli import check_args, check_out_dir, fail, run_guarded
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -70,7 +70,53 @@ def load(path: Path):
     if meta.get("format") != POLICIES_FORMAT or "centre0" not in meta or "config" not in meta:
         fail(f"--checkpoint {path}: the policies were saved without their config/centre0 "
              f"(format {meta.get('format')!r}); re-run experiments.stats --out")
+    bad = _bad_meta(meta)
+    if bad:
+        fail(f"--checkpoint {path}: the policies' metadata is corrupt ({bad})")
     return w, meta
+
+
+def _check_same_run(path, results_dir: Path, meta) -> None:
+    """With a manifest.json (experiments.stats writes it last), the policies must be the files of
+    that run: a kill -9 during a later write cannot pass another run's policies off as these."""
+    from lmnav.io.results import MANIFEST_FILE, verify_outputs
+
+    if not (results_dir / MANIFEST_FILE).is_file():
+        return
+    run_id, problems = verify_outputs(results_dir)
+    pol = [p for p in problems if p.startswith("policies/")]
+    if pol or (run_id and meta.get("run_id") and meta["run_id"] != run_id):
+        fail(f"--checkpoint {path}: the policies are not those of the run recorded in "
+             f"{results_dir / MANIFEST_FILE} ({pol[0] if pol else 'run id ' + str(meta['run_id'])}); "
+             "the folder mixes two runs")
+
+
+def _bad_meta(meta) -> str:
+    """'' when every metadata field replay uses is plain data of the right type and length (the
+    saved config itself is validated by config_from_dict, whose number parser runs no code)."""
+    def lst(k, ok):
+        v = meta.get(k)
+        return isinstance(v, list) and all(ok(x) for x in v)
+
+    is_int = lambda x: isinstance(x, int) and not isinstance(x, bool)  # noqa: E731
+    checks = [
+        ("experiment", isinstance(meta.get("experiment"), str)), ("config", isinstance(meta.get("config"), dict)),
+        ("physics", meta.get("physics", "kinematic") in ("kinematic", "mjx")),
+        ("seed", is_int(meta.get("seed"))), ("seeds_per_condition", is_int(meta.get("seeds_per_condition"))
+                                               and meta["seeds_per_condition"] >= 1),
+        ("condition_names", lst("condition_names", lambda x: isinstance(x, str)) and meta["condition_names"]),
+        ("conditions", lst("conditions", lambda x: isinstance(x, str))), ("seeds", lst("seeds", is_int)),
+        ("trials", lst("trials", lambda x: x is None or is_int(x))), ("diverged", lst("diverged", lambda x: isinstance(x, bool))),
+        ("centre0", lst("centre0", lambda x: isinstance(x, list))),
+    ]
+    for k, ok in checks:
+        if not ok:
+            return f"field {k!r}"
+    n = len(meta["conditions"])
+    for k in ("seeds", "trials", "diverged", "centre0"):
+        if len(meta[k]) != n:
+            return f"field {k!r} has {len(meta[k])} entries for {n} lanes"
+    return ""
 
 
 def _main(args) -> int:
@@ -80,9 +126,13 @@ def _main(args) -> int:
 
     if args.max_steps is not None and args.max_steps < 1:
         fail(f"--max-steps: must be >= 1, got {args.max_steps}")
-    check_dir_arg(args.out, "--out")
+    check_args(args)
     named = load_config(args.experiment)  # validates the experiment name / file
     w, meta = load(args.checkpoint)
+    _, results_dir = locate(args.checkpoint)
+    out = args.out if args.out is not None else results_dir / "replay"
+    check_out_dir(out, "--out")  # before the rollout
+    _check_same_run(args.checkpoint, results_dir, meta)
     if meta.get("experiment") != named.name:
         fail(f"--checkpoint {args.checkpoint}: these policies were learned on {meta.get('experiment')!r}, "
              f"not {named.name!r}")
@@ -111,7 +161,8 @@ def _main(args) -> int:
     from lmnav.io import plots
     from lmnav.io.results import atomic_write_text
     from lmnav.rollout import greedy_rollout
-    from lmnav.study import ROLLOUT_KEY, path_csv_text, safe_name
+    from lmnav.safeio import out_file
+    from lmnav.study import ROLLOUT_KEY, path_csv_text
 
     batch = experiment.prepare(cfg, n, int(meta["seed"]), names)
     if weights.shape != (2, batch.static.grid.size):
@@ -128,20 +179,22 @@ def _main(args) -> int:
             fail(f"the policies were learned with --physics {physics}, not available here ({e})")
     p = jax.tree_util.tree_map(lambda a: a[lane], batch.params)
     key = jax.random.PRNGKey(ROLLOUT_KEY if args.key is None else args.key)
-    roll = greedy_rollout(batch.static, weights, np.asarray(meta["centre0"][lane], np.float32), p, key,
+    try:
+        c0 = np.asarray(meta["centre0"][lane], np.float32)
+    except (TypeError, ValueError):
+        fail(f"--checkpoint {args.checkpoint}: the policies' metadata is corrupt (centre0 of lane {lane})")
+    roll = greedy_rollout(batch.static, weights, c0, p, key,
                           max_steps=args.max_steps, body=body)
-    _, results_dir = locate(args.checkpoint)
-    out = args.out if args.out is not None else results_dir / "replay"
-    stem = f"replay_{safe_name(cond)}_seed{args.seed}"
+    stem = f"replay_{cond}_seed{args.seed}"
     t = meta["trials"][lane]
     learned = f"converged after {t} trials" if t is not None else "did not converge within the epoch cap"
     nph = batch.static.n_phases
     pose = roll["pose"]
     length = float(np.sum(np.hypot(*np.diff(pose[:, :2], axis=0).T))) if len(pose) > 1 else 0.0
-    png = plots.plot_arena(cfg, pose[:, :2], out / f"{stem}.png",
+    png = plots.plot_arena(cfg, pose[:, :2], out_file(out, f"{stem}.png"),
                            title=f"{cfg.name}: greedy path of {cond} seed {args.seed} "
                                  f"(reached {roll['reached']}/{nph}; {learned})")
-    csv = atomic_write_text(out / f"{stem}.csv", path_csv_text(roll))
+    csv = atomic_write_text(out_file(out, f"{stem}.csv"), path_csv_text(roll))
     print(f"{cfg.name} {cond} seed {args.seed} ({learned}): greedy trial of {roll['steps']} control steps, "
           f"{length:.1f} m, reached {roll['reached']} of {nph} targets"
           + (" (final goal)" if roll["reached"] >= nph else ""))

@@ -29,7 +29,8 @@ import signal
 import sys
 from pathlib import Path
 
-from experiments._cli import check_dir_arg, fail, parse_sets, run_guarded
+from experiments._cli import (check_args, check_dir_arg, check_disjoint, check_out_dir, fail, parse_sets,
+                             run_guarded)
 
 EXIT_INTERRUPTED = 130
 EXIT_STOPPED = 3
@@ -87,6 +88,7 @@ def resume_command(argv: list[str]) -> str:
 def validate_args(args) -> None:
     if args.seeds is not None and args.seeds < 1:
         fail(f"--seeds: must be >= 1, got {args.seeds}")
+    check_args(args)
     if args.chunk_steps < 1:
         fail(f"--chunk-steps: must be >= 1, got {args.chunk_steps}")
     if args.keep < 1:
@@ -99,8 +101,10 @@ def validate_args(args) -> None:
         fail("--resume needs --checkpoint-dir DIR (the directory the interrupted run saved to)")
     if args.no_figures and args.out is None:
         fail("--no-figures only makes sense with --out DIR")
-    check_dir_arg(args.out, "--out")
     check_dir_arg(args.checkpoint_dir, "--checkpoint-dir", must_exist=args.resume)
+    check_out_dir(args.out, "--out")  # before the study: a run is not lost to an unwritable --out
+    check_out_dir(args.checkpoint_dir, "--checkpoint-dir")
+    check_disjoint(args.checkpoint_dir, "--checkpoint-dir", args.out, "--out")
 
 
 def _main(args, argv) -> int:

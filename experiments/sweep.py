@@ -23,7 +23,7 @@ import itertools
 import sys
 from pathlib import Path
 
-from experiments._cli import fail, parse_sets, run_guarded
+from experiments._cli import check_args, check_out_dir, fail, parse_sets, run_guarded
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -97,14 +97,15 @@ def _main(args) -> int:
     from lmnav import sweep as sw
     from lmnav.config import config_to_dict, load_config
     from lmnav.io.progress import Progress
-    from lmnav.io.results import atomic_write_text, dumps_json
+    from lmnav.io.results import atomic_write_text, begin_outputs, dumps_json, finish_outputs, new_run_id
+    from lmnav.safeio import out_file
 
     if args.seeds is not None and args.seeds < 1:
         fail("--seeds: must be >= 1")
     if args.chunk_steps < 1:
         fail("--chunk-steps: must be >= 1")
-    if args.out is not None and args.out.exists() and not args.out.is_dir():
-        fail(f"--out: {args.out} exists and is not a directory")
+    check_args(args)
+    check_out_dir(args.out, "--out")
     cfg = load_config(args.experiment, parse_sets(args.sets))
     spec = _spec(args)
     pl = sw.plan(cfg, spec, args.seeds, args.seed, args.condition)  # every check before any work
@@ -135,13 +136,14 @@ def _main(args) -> int:
           f"{res.lane_steps_per_s:,.0f} lane-steps/s")
     if args.out is None or jax.process_index() != 0:  # multi-host: process 0 writes
         return 0
-    out = args.out
-    out.mkdir(parents=True, exist_ok=True)
+    out = begin_outputs(args.out)  # no manifest until every file of this run is written
+    run_id = new_run_id()
     files = [atomic_write_text(out / "sweep.csv", res.table.to_csv(index=False)),
              atomic_write_text(out / "sweep_seeds.csv", res.per_seed.to_csv(index=False))]
     payload = res.to_json()
     payload["metadata"]["argv"] = args.argv
     payload["metadata"]["sets"] = list(args.sets)
+    payload["metadata"]["run_id"] = run_id
     payload["config"] = config_to_dict(cfg)
     files.append(atomic_write_text(out / "sweep.json", dumps_json(payload)))
     if not args.no_figures and res.kind == "grid" and len(res.keys) >= 2:
@@ -150,8 +152,9 @@ def _main(args) -> int:
             for c in conds:
                 suffix = f"_{c}" if len(conds) > 1 else ""
                 for value, name in (("mean", "trials"), ("converged_fraction", "converged")):
-                    path = out / f"heatmap_{name}_{_short(a)}_{_short(b)}{suffix}.png"
+                    path = out_file(out, f"heatmap_{name}_{_short(a)}_{_short(b)}{suffix}.png")
                     files.append(sw.plot_heatmap(res, a, b, value, path, condition=c))
+    files.append(finish_outputs(out, run_id, files, experiment=cfg.name))
     print(f"wrote {', '.join(str(f) for f in files)}")
     return 0
 

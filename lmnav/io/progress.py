@@ -66,16 +66,30 @@ class Progress:
         self.lines: list[str] = []
         self._pending = False  # the newest line has not been printed (non-interactive)
 
-    def line(self, s: dict) -> str:
+    def line(self, s: dict, width: int | None = None) -> str:
+        """The progress line; with ``width``, the longest form that fits in ``width`` columns,
+        shortening and dropping the middle fields first, so the ETA is always shown."""
         el = float(s.get("elapsed_s", 0.0))
         div = s.get("diverged")
         lanes = f"converged {s['converged']}/{s['total']}, finished {s['done']}/{s['total']}"
         if div is not None:
             lanes += f", diverged {div}"
         prefix = self.label if not self.label or self.label.endswith((" ", ":")) else f"{self.label}: "
-        return (f"{prefix}trials min/med/max {s['trials_min']}/{s['trials_median']:.0f}/{s['trials_max']} "
-                f"(cap {self.cap}) | {lanes} | {s['steps']:,} steps | elapsed {format_duration(el)} "
-                f"| ETA {format_duration(eta_seconds(s, self.cap))}")
+        eta = format_duration(eta_seconds(s, self.cap))
+        full = (f"{prefix}trials min/med/max {s['trials_min']}/{s['trials_median']:.0f}/{s['trials_max']} "
+                f"(cap {self.cap}) | {lanes} | {s['steps']:,} steps | elapsed {format_duration(el)} | ETA {eta}")
+        if width is None or len(full) <= width:
+            return full
+        trials = f"trials {s['trials_min']}/{s['trials_median']:.0f}/{s['trials_max']}/{self.cap}"
+        short_lanes = f"conv {s['converged']}/{s['total']} done {s['done']}" + (f" div {div}" if div else "")
+        tail = f"el {format_duration(el)} | ETA {eta}"
+        for form in (f"{prefix}{trials} | {short_lanes} | {s['steps']:,} steps | {tail}",
+                     f"{prefix}{trials} | {short_lanes} | {tail}",
+                     f"{trials} | {short_lanes} | {tail}",
+                     f"{trials} | {tail}", f"done {s['done']}/{s['total']} | ETA {eta}", f"ETA {eta}"):
+            if len(form) <= width:
+                return form
+        return f"ETA {eta}"[:width]
 
     def __call__(self, s: dict) -> None:
         text = self.line(s)
@@ -84,7 +98,7 @@ class Progress:
             return
         if self.interactive:
             width = max(20, shutil.get_terminal_size((120, 24)).columns - 1)
-            self.stream.write("\r" + text[:width] + "\033[K")
+            self.stream.write("\r" + self.line(s, width) + "\033[K")
             self.stream.flush()
             return
         now = time.monotonic()
