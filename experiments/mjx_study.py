@@ -37,7 +37,7 @@ def summarize(res, budget_s: float) -> dict:
     return out
 
 
-def main(argv=None) -> int:
+def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="python -m experiments.mjx_study", description=__doc__.split("\n\n")[0],
                                  formatter_class=argparse.RawDescriptionHelpFormatter,
                                  epilog="\n\n".join(__doc__.split("\n\n")[1:]))
@@ -58,7 +58,11 @@ def main(argv=None) -> int:
     ap.add_argument("--json", default=None, metavar="OUT",
                     help="also write the summary (per-step cost, per-seed progress) as JSON to OUT (checked "
                          "writable before the run)")
-    args = ap.parse_args(argv)
+    return ap
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
 
     from experiments._cli import check_args, check_out_file, fail, parse_sets, run_guarded, write_json_report
 
