@@ -206,8 +206,9 @@ def load_yaml_text(text: str, source: str = "input"):
     naming ``source`` on anything refused or malformed."""
     if len(text) > MAX_CONFIG_BYTES:
         raise InputError(f"{source}: larger than {MAX_CONFIG_BYTES} bytes")
-    loader = SafeLoader(text)
+    loader = None
     try:
+        loader = SafeLoader(text)  # the reader already refuses control characters here
         return loader.get_single_data()
     except InputError as e:
         raise InputError(f"{source}: {e}") from None
@@ -217,7 +218,8 @@ def load_yaml_text(text: str, source: str = "input"):
         # e.g. an integer literal beyond Python's digit limit, a timestamp out of range
         raise InputError(f"{source}: cannot read a value: {type(e).__name__}: {' '.join(str(e).split())[:200]}") from None
     finally:
-        loader.dispose()
+        if loader is not None:
+            loader.dispose()
 
 
 def check_file_size(path: Path, limit: int, what: str = "file") -> int:
