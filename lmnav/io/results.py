@@ -120,6 +120,7 @@ def atomic_write_text(path: str | os.PathLike, text: str, encoding: str = "utf-8
 # --------------------------------------------------------------------------------------------
 
 MANIFEST_FILE = "manifest.json"
+MAX_JSON_BYTES = 256 << 20  # a results JSON lmnav reads back (stats.json of 1M lanes: ~100 MB)
 MANIFEST_FORMAT = "lmnav-manifest-1"
 
 
@@ -186,9 +187,11 @@ def verify_outputs(out: str | os.PathLike) -> tuple[Optional[str], list[str]]:
     if not m.is_file():
         return None, [f"{m}: missing (the run that wrote {out} did not finish)"]
     try:
+        if m.stat().st_size > MAX_JSON_BYTES:
+            raise ValueError("too large")
         man = json.loads(m.read_text())
         run_id, entries = man["run_id"], dict(man["files"])
-    except (OSError, ValueError, KeyError, TypeError) as e:
+    except (OSError, ValueError, KeyError, TypeError, AttributeError) as e:
         return None, [f"{m}: unreadable ({type(e).__name__})"]
     problems = []
     for name, rec in entries.items():
@@ -305,6 +308,8 @@ def read_stats(out_dir: str | os.PathLike) -> dict:
     p = Path(out_dir)
     if p.is_dir():
         p = p / STATS_FILE
+    if p.stat().st_size > MAX_JSON_BYTES:
+        raise ValueError(f"{p}: larger than {MAX_JSON_BYTES} bytes")
     return json.loads(p.read_text())
 
 
