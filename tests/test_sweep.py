@@ -278,8 +278,8 @@ def test_cli_writes_outputs(tmp_path):
               "--set", "learning.epoch_cap=4", "--condition", "with_ico", "--out", str(out), "--quiet"])
     assert p.returncode == 0, p.stderr[-3000:]
     names = sorted(os.listdir(out))
-    assert names == ["heatmap_converged_zeta_mu.png", "heatmap_trials_zeta_mu.png", "sweep.csv", "sweep.json",
-                     "sweep_seeds.csv"]
+    assert names == ["heatmap_converged_zeta_mu.png", "heatmap_trials_zeta_mu.png", "manifest.json", "sweep.csv",
+                     "sweep.json", "sweep_seeds.csv"]
     import pandas as pd
 
     t = pd.read_csv(out / "sweep.csv")
