@@ -15,7 +15,9 @@ Randomness is an input, so that the oracle can consume exactly the draws of the 
   (``key, k = split(key)``; ``uniform(k, (n_noise + 24,))``): the sensor noise, the exploration
   Gaussian g and the phase re-seed Gaussian;
 * ``gaussian_seed``: the trial-start Gaussian ``gaussian12(k_seed)`` (``key, k_seed = split(key)``),
-  needed only when the step begins with a trial start.
+  needed only when the step begins with a trial start; with ``exploration.reset_step_evaluations``
+  = 2 a pair (that Gaussian, the extra evaluation's ``gaussian12(k_extra)``, ``key, k_extra =
+  split(key)`` next).
 
 :func:`jax_draws` extracts both from a JAX key as the kernel does; :meth:`NumpyAgent.step_jax_rng`
 advances the agent's own copy of the key with it, and :meth:`NumpyAgent.step_numpy_rng` draws from
@@ -74,6 +76,10 @@ def _draw_fns(nn: int):
     return _DRAW_CACHE[nn]
 
 
+def _two_evaluations(static) -> bool:
+    return static.reset_step_evaluations == 2
+
+
 def jax_draws(static, key, trial_start: bool):
     """(new_key, rand_control, gaussian_seed or None) exactly as one JAX step draws them.
 
@@ -87,6 +93,9 @@ def jax_draws(static, key, trial_start: bool):
     if trial_start:
         key, g = seed_draw(key)
         gauss = F32(np.asarray(g))
+        if _two_evaluations(static):  # the extra evaluation's Gaussian (the same split and draw)
+            key, g2 = seed_draw(key)
+            gauss = (gauss, F32(np.asarray(g2)))
     key, rnd = control_draw(key)
     return key, np.asarray(rnd, F32), gauss
 
@@ -259,8 +268,8 @@ class NumpyAgent:
         self.phi_prev = np.zeros(N, F32)
         self.v_prev = self.e_prev = self.u_prev = self.r_prev = F32(0)
         self.phi_expl = F32(0)
-        self.vmax = np.full(nph, 0.001, F32)
-        self.vmin = np.full(nph, -0.001, F32)
+        self.vmax = np.full(nph, self.p["vmax_init"], F32)
+        self.vmin = np.full(nph, self.p["vmin_init"], F32)
         self.ico_w1, self.ico_locked, self.ico_index, self.ico_old, self.ico_out = F32(0), False, 0, F32(0), F32(0)
         self.theta_prev = np.zeros(nl, F32)
         self.sd = self.counter = self.phase_steps = self.stepnumber = 0
@@ -271,8 +280,8 @@ class NumpyAgent:
         self.converged, self.trials, self.diverged = False, -1, False
         self.total_steps = self.trial_gated = self.trial_samples = 0
 
-    def _start_pose(self):
-        x, y, h = self.static.start
+    def _start_pose(self, reset: bool = False):
+        x, y, h = self.static.reset_pose if reset else self.static.start
         return F32(x), F32(y), F32(math.radians(h))
 
     @classmethod
@@ -344,6 +353,8 @@ class NumpyAgent:
     def step_numpy_rng(self, rng: np.random.Generator) -> dict:
         """One step with NumPy randomness (the stand-alone baseline)."""
         gauss = _gaussian12(rng) if self.needs_trial_start() else None
+        if gauss is not None and _two_evaluations(self.static):
+            gauss = (gauss, _gaussian12(rng))
         return self.step(rng.random(self.n_noise + 24, dtype=F32), gauss)
 
     def trial_start(self, gaussian_seed):
@@ -377,7 +388,13 @@ class NumpyAgent:
         if st.reset_value_prev:
             self.v_prev = F32(0)
         self.e_prev = self.u_prev = self.r_prev = F32(0)
+        g_extra = None
+        if isinstance(gaussian_seed, tuple):
+            gaussian_seed, g_extra = gaussian_seed
         self.phi_expl = F32(p["s0"] * F32(gaussian_seed))
+        if _two_evaluations(st):  # the NIMM reset branch's extra evaluation (phase 0, same V_{t-1})
+            _, self.phi_expl, self.vmax[0], self.vmin[0], _ = self._explore(
+                self.phi_expl, F32(g_extra), p["value_scale"] * self.v_prev, 0)
         self.sd = self.counter = self.phase_steps = self.stepnumber = 0
         self.final = self.reset_pending = False
         self.epoch = new_epoch
@@ -445,9 +462,12 @@ class NumpyAgent:
         near = any_in and dn < p["ico_L"]
         if st.ico_lock_release == "out_of_range":
             locked = (self.ico_locked or near) and any_in
-        else:
+        elif st.ico_lock_release == "index_change":
             changed = any_in and idx != self.ico_index
             locked = (self.ico_locked and not changed) or near
+        else:  # index_or_out: a changed nearest index, or none within P, releases
+            changed = (not any_in) or idx != self.ico_index
+            locked = ((self.ico_locked and not changed) or near) and any_in
         active = any_in and not locked
         reflex = F32(1) if dn < p["ico_R"] else F32(0)
         out = F32(st.bearing_sign) * np.sign(th) * (self.ico_w1 * ath + p["w0"] * ath * reflex)
@@ -471,6 +491,23 @@ class NumpyAgent:
             self.ico_out = F32(out)
         return self.ico_out, bool(learn and evaluate)
 
+    def _explore(self, phi_prev, g, v, ph):
+        """lmnav.learner.exploration.step on phase ph: returns (eps, Phi_t, Vmax', Vmin', m)."""
+        st, p = self.static, self.p
+        vmax_p, vmin_p = self.vmax[ph], self.vmin[ph]
+        nmax, nmin = np.maximum(vmax_p, v), np.minimum(vmin_p, v)
+        hi_, lo_ = (nmax, nmin) if st.expl_update_before else (vmax_p, vmin_p)
+        v1, v0 = p["v1_scale"] * hi_, p["v0_scale"] * lo_
+        den = v1 - v0
+        if not np.abs(den) > 1e-12:
+            den = F32(1e-12)
+        m = _clip((v1 - v) / den, F32(0), F32(1))
+        k = _clip(p["expl_gain"] * m, p["expl_gain_min"], F32(1)) if p["expl_gain_min"] >= 0 else p["expl_gain"]
+        phi = g if st.expl_white else (F32(1) - k) * g + k * phi_prev
+        amp = m * m if st.expl_form == "eq10" else m
+        eps = _clip(p["zeta"] * amp * phi, -p["expl_clip"], p["expl_clip"])
+        return eps, phi, nmax, nmin, m
+
     def control(self, rnd) -> dict:
         st, p, nph, nn = self.static, self.p, self.nph, self.n_noise
         act = not self.done()
@@ -482,9 +519,10 @@ class NumpyAgent:
         # 2. input
         sd = self.sd
         vals = []
-        for signal, li in st.inputs:
-            vals.append(F32(sd) if signal == "subgoal" else
-                        theta[li] if signal == "bearing" else d[li] if signal == "distance" else d_f[li])
+        for (signal, li), scale in zip(st.inputs, st.input_scale):
+            v = (F32(sd) if signal == "subgoal" else
+                 theta[li] if signal == "bearing" else d[li] if signal == "distance" else d_f[li])
+            vals.append(v if scale == 1.0 else F32(scale) * v)
         x = np.array(vals, F32)
         phase_steps = self.phase_steps + 1
         stepnumber = self.stepnumber
@@ -499,7 +537,7 @@ class NumpyAgent:
         punish = bool(np.any(rays > p["punish_threshold"]))
         advance = not punish and self.counter > st.reward_steps and not final
         inside = not punish and not advance and not final and d_seq[cur] < p["reward_radius"]
-        r = F32(-1.0) if punish else F32(1.0) if inside else F32(0.0)
+        r = -p["punishment"] if punish else F32(1.0) if inside else F32(0.0)
         counter = 0 if advance else self.counter + int(inside)
         sd = sd + int(advance)
         final = final or (advance and sd >= nph)
@@ -519,19 +557,7 @@ class NumpyAgent:
         out = self.w @ phi
         v_t = out[0]
         a_t = _clip(out[1], -p["actor_clip"], p["actor_clip"])
-        v = p["value_scale"] * self.v_prev
-        vmax_p, vmin_p = self.vmax[ph], self.vmin[ph]
-        nmax, nmin = np.maximum(vmax_p, v), np.minimum(vmin_p, v)
-        hi_, lo_ = (nmax, nmin) if st.expl_update_before else (vmax_p, vmin_p)
-        v1, v0 = p["v1_scale"] * hi_, p["v0_scale"] * lo_
-        den = v1 - v0
-        if not np.abs(den) > 1e-12:
-            den = F32(1e-12)
-        m = _clip((v1 - v) / den, F32(0), F32(1))
-        k = _clip(p["expl_gain"] * m, p["expl_gain_min"], F32(1)) if p["expl_gain_min"] >= 0 else p["expl_gain"]
-        phi_expl = g if st.expl_white else (F32(1) - k) * g + k * phi_expl
-        amp = m * m if st.expl_form == "eq10" else m
-        eps = _clip(p["zeta"] * amp * phi_expl, -p["expl_clip"], p["expl_clip"])
+        eps, phi_expl, nmax, nmin, m = self._explore(phi_expl, g, p["value_scale"] * self.v_prev, ph)
         ico_active = ico_out != 0
         even = (self.epoch % 2) == 0
         explore_only = even if st.parity == "code" else not even
@@ -541,7 +567,11 @@ class NumpyAgent:
             u = ico_out if ico_active else _clip(eps, -p["explore_only_clip"], p["explore_only_clip"])
         else:
             u = a_t + _clip(eps, -p["explore_add_clip"], p["explore_add_clip"])
+        u_raw = F32(u)
         u = F32(_clip(u, -p["final_clip"], p["final_clip"]))
+        # the actor sample: u - a, or clip(u_raw - a, +-sample_clip) (learning.sample_clip, Exp. 4)
+        e_t = (_clip(u_raw - a_t, -p["sample_clip"], p["sample_clip"]) if st.sample_unclipped
+               else u - a_t)
         # 8. learning sample
         learn = not failure and stepnumber >= st.learn_from_step and act
         r_td = self.r_prev if st.td_previous_reward else r
@@ -572,14 +602,14 @@ class NumpyAgent:
         if learn and not self.cand_set:
             self.cand = self.x_prev.copy()
         self.cand_set = self.cand_set or learn
-        self.x_prev, self.phi_prev, self.v_prev, self.e_prev, self.r_prev = x, phi, F32(v_t), F32(u - a_t), r
+        self.x_prev, self.phi_prev, self.v_prev, self.e_prev, self.r_prev = x, phi, F32(v_t), F32(e_t), r
         self.u_prev = u
         self.phi_expl = F32(phi_expl)
         self.vmax[ph], self.vmin[ph] = nmax, nmin
         self.theta_prev = theta
         # 11. move, or teleport on failure
         if failure:
-            self.x, self.y, self.psi = self._start_pose()
+            self.x, self.y, self.psi = self._start_pose(reset=True)
             self.drive = F32(0)
         else:
             self._move(motor_u, motor_go)

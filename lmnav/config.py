@@ -97,6 +97,10 @@ class RobotCfg:
     speed: float = _f(lo=0.0, lo_open=True, doc="forward speed (m/s) at u = 0")
     turn_rate: float = _f(lo=0.0, doc="yaw rate per unit u (rad/s), clockwise for u > 0")
     start: tuple[float, float, float] = _f(doc="x (m), y (m), heading (deg, CCW from +x)")
+    reset: Optional[tuple[float, float, float]] = _f(
+        None, doc="pose of every teleport after a failed or finished trial, i.e. the start of trials "
+                  "#1, #2, ... (null: robot.start). Exp. 4's original code starts trial #0 at (27, -15) "
+                  "and resets to (26, -15) (spec exp4 §4.1)")
     speed_drop: float = _f(0.0, lo=0.0, hi=1.0, doc="v = speed * (1 - speed_drop * |u|)")
     speed_lag: float = _f(0.0, lo=0.0, hi=1.0,
                           doc="kinematic backend: time constant (s) of a first-order lag of the drive from "
@@ -113,6 +117,8 @@ class RobotCfg:
                                       "MJX hexapod, which turns to face a wall it walks into: "
                                       "python -m experiments.contact_turn exp3)")
     control_interval: int = _f(1, lo=1, hi=100, doc="physics steps of 0.01 s per control step")
+    sim_step: float = _f(0.01, lo=1e-5, hi=1.0,
+                         doc="physics step (s), LPZ simstepsize; dt must equal control_interval * sim_step")
     noise: float = _f(0.05, lo=0.0, hi=1.0, doc="colored uniform sensor-noise strength")
     noise_coef: float = _f(0.9, lo=0.0, hi=1.0, doc="AR(1) coefficient of the sensor noise")
 
@@ -134,6 +140,7 @@ class InputCfg:
     range: tuple[float, float] = _f(doc="grid range [min, max]; 'pi' may be written")
     bases: int = _f(lo=1, hi=64)
     landmark: Optional[str] = None
+    scale: float = _f(1.0, doc="the input is scale * signal (Exp. 4: 0.1 * d~); the range is on the scaled value")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -142,7 +149,8 @@ class RewardCfg:
     steps: int = _f(lo=0, hi=100000, doc="A: the phase switches after A+1 rewarded steps")
     phase_timeout: int = _f(lo=1, hi=10_000_000, doc="control steps per phase")
     failure_threshold: float = _f(lo=0.0, doc="ray low-pass above this ends the trial")
-    punish_threshold: Optional[float] = _f(None, lo=0.0, doc="-1 every step above (null: none)")
+    punish_threshold: Optional[float] = _f(None, lo=0.0, doc="-punishment every step above (null: none)")
+    punishment: float = _f(1.0, lo=0.0, doc="size of the obstacle punishment: r = -punishment (Exp. 4: 2)")
     failure_exempt_radius: Optional[float] = _f(None, lo=0.0, doc="no ray failure within d<this")
     trial_step_cap: Optional[int] = _f(None, lo=1)
     mode: str = _f("steps", choices=("steps", "once"),
@@ -168,6 +176,10 @@ class LearningCfg:
     critic_lr: float = _f(lo=0.0, doc="lambda")
     actor_lr: float = _f(lo=0.0, doc="eta")
     actor_clip: Optional[float] = _f(None, lo=0.0, doc="clip of the actor output (null: none)")
+    sample_clip: Optional[float] = _f(
+        None, lo=0.0, lo_open=True,
+        doc="the actor sample e: null: e = u - a with u after bind's final clip (Exp. 1-3); a number c: "
+            "e = clip(u - a, +-c) with u before the final clip (Exp. 4: c = 1, spec exp4 §4.4)")
     td_reward: str = _f("current", choices=("current", "previous"))
     learn_from_step: int = _f(11, lo=0, hi=100000, doc="first stepnumber that stores a sample")
     reset_value_prev: Optional[bool] = _f(
@@ -206,6 +218,12 @@ class ExplorationCfg:
     update_extrema: str = _f("before", choices=("before", "after"))
     clip: float = _f(lo=0.0)
     noise: str = _f("lowpass", choices=("lowpass", "white"))
+    vmax_init: float = _f(0.001, doc="initial per-phase running max of value_scale * V (Exp. 4: 0.01)")
+    vmin_init: float = _f(-0.001, doc="initial per-phase running min (Exp. 4: -0.01)")
+    reset_step_evaluations: int = _f(
+        1, lo=1, hi=2, doc="exploration evaluations in a trial's first step: 2 = the NIMM code's extra call "
+                           "in its reset branch (spec exp4 §4.4), which advances Phi once more from the re-seed "
+                           "with a fresh Gaussian and updates phase 0's extrema with the same V")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -218,7 +236,10 @@ class ICOCfg:
     theta_min: float = _f(lo=0.0)
     w0: float = _f(1.0)
     clip: float = _f(lo=0.0)
-    lock_release: str = _f("out_of_range", choices=("out_of_range", "index_change"))
+    lock_release: str = _f("out_of_range", choices=("out_of_range", "index_change", "index_or_out"),
+                           doc="out_of_range: released when no target is within P (Exp. 1, 2); index_change: "
+                               "when the nearest target within P changes (Exp. 3); index_or_out: when the nearest "
+                               "index changes, 'none within P' included (Exp. 4, spec exp4 §4.4)")
     old_input: str = _f("same_landmark", choices=("same_landmark", "previous_input"))
     learn_in_test: bool = False
     blackout_steps: int = _f(0, lo=0, hi=100000)
@@ -413,6 +434,39 @@ def _point_in_box(px, py, box: BoxCfg, margin=0.0) -> bool:
     return math.hypot(lx - qx, ly - qy) < margin or (abs(lx) <= box.size[0] / 2 and abs(ly) <= box.size[1] / 2)
 
 
+def _check_consistency(cfg: Config) -> None:
+    """Combinations of individually valid values that cannot describe a working task."""
+    rb = cfg.robot
+    # the controller runs every control_interval physics steps (spec §1.1): dt = control_interval * simstepsize
+    if not math.isclose(rb.dt, rb.control_interval * rb.sim_step, rel_tol=1e-9, abs_tol=1e-12):
+        raise ConfigError(f"robot.dt: {rb.dt} s is not robot.control_interval ({rb.control_interval}) x "
+                          f"robot.sim_step ({rb.sim_step} s) = {rb.control_interval * rb.sim_step:.6g} s")
+    rw = cfg.reward
+    if rw.mode == "steps" and rw.steps + 2 > rw.phase_timeout:
+        raise ConfigError(f"reward.phase_timeout: {rw.phase_timeout} steps cannot hold the {rw.steps + 1} rewarded "
+                          f"steps and the switch step that a phase needs (reward.steps = {rw.steps})")
+    ex = cfg.exploration
+    if not ex.vmax_init > ex.vmin_init:
+        raise ConfigError(f"exploration.vmax_init: must be > exploration.vmin_init ({ex.vmin_init}); got {ex.vmax_init}")
+    ico = cfg.ico
+    if not ico.lock_range < ico.predictive_range:
+        raise ConfigError(f"ico.lock_range: {ico.lock_range} must be < ico.predictive_range ({ico.predictive_range}); "
+                          f"otherwise ICO locks as soon as a target enters its range and never acts")
+    if ico.reflex_range > ico.predictive_range:
+        raise ConfigError(f"ico.reflex_range: {ico.reflex_range} must be <= ico.predictive_range "
+                          f"({ico.predictive_range}); ICO is evaluated only within the predictive range")
+    n_ph = len(cfg.arena.sequence)
+    for i, inp in enumerate(cfg.inputs):
+        if inp.scale == 0.0:
+            raise ConfigError(f"inputs[{i}].scale: must not be 0 (the input would be constant)")
+        if inp.signal == "subgoal":
+            vals = sorted((0.0, inp.scale * (n_ph - 1)))  # the scaled SD values 0 .. n_phases - 1
+            if not (inp.range[0] <= vals[0] and vals[1] <= inp.range[1]):
+                raise ConfigError(f"inputs[{i}].range: the subgoal input takes the values {vals[0]:g}..{vals[1]:g} "
+                                  f"({n_ph} targets, scale {inp.scale:g}); the grid {list(inp.range)} does not "
+                                  f"cover them")
+
+
 def validate(cfg: Config) -> Config:
     a = cfg.arena
     if not a.x_range[0] < a.x_range[1]:
@@ -436,13 +490,15 @@ def validate(cfg: Config) -> Config:
     for i, b in enumerate(a.boxes):
         if b.size[0] <= 0 or b.size[1] <= 0:
             raise ConfigError(f"arena.boxes[{i}].size: both sides must be > 0")
-    x0, y0, _ = cfg.robot.start
     r = cfg.robot.body_radius
-    if not (a.x_range[0] + r <= x0 <= a.x_range[1] - r and a.y_range[0] + r <= y0 <= a.y_range[1] - r):
-        raise ConfigError(f"robot.start: ({x0}, {y0}) is not inside the arena walls (body radius {r} m)")
-    for i, b in enumerate(a.boxes):
-        if _point_in_box(x0, y0, b, margin=r):
-            raise ConfigError(f"robot.start: ({x0}, {y0}) is inside or touching arena.boxes[{i}]")
+    poses = [("robot.start", cfg.robot.start)] + ([("robot.reset", cfg.robot.reset)] if cfg.robot.reset else [])
+    for key, (x0, y0, _) in poses:
+        if not (a.x_range[0] + r <= x0 <= a.x_range[1] - r and a.y_range[0] + r <= y0 <= a.y_range[1] - r):
+            raise ConfigError(f"{key}: ({x0}, {y0}) is not inside the arena walls (body radius {r} m)")
+        for i, b in enumerate(a.boxes):
+            if _point_in_box(x0, y0, b, margin=r):
+                raise ConfigError(f"{key}: ({x0}, {y0}) is inside or touching arena.boxes[{i}]")
+    _check_consistency(cfg)
     n_sub = 0
     for i, inp in enumerate(cfg.inputs):
         p = f"inputs[{i}]"

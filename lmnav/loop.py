@@ -113,7 +113,7 @@ class LoopState:
 
 def make_body(static: Static) -> KinematicBody:
     return KinematicBody(static.obstacles, static.rays, static.start, static.dt, static.body_radius,
-                         static.collision, static.contact_turn, static.speed_lag)
+                         static.collision, static.contact_turn, static.speed_lag, reset_pose=static.reset_pose)
 
 
 def _optimizers(static: Static):
@@ -125,15 +125,16 @@ def _optimizers(static: Static):
 def build_input(static: Static, obs: sensors_mod.Observation, sd):
     """x_t: one entry per configured input (bearing / distance / distance_filtered / subgoal)."""
     vals = []
-    for signal, li in static.inputs:
+    for (signal, li), scale in zip(static.inputs, static.input_scale):
         if signal == "subgoal":
-            vals.append(sd.astype(F32))
+            v = sd.astype(F32)
         elif signal == "bearing":
-            vals.append(obs.theta[li])
+            v = obs.theta[li]
         elif signal == "distance":
-            vals.append(obs.d[li])
+            v = obs.d[li]
         else:
-            vals.append(obs.d_f[li])
+            v = obs.d_f[li]
+        vals.append(v if scale == 1.0 else F32(scale) * v)  # inputs[i].scale (Exp. 4: 0.1 d~)
     return jnp.stack(vals)
 
 
@@ -142,7 +143,7 @@ def init_state(static: Static, body, key, params: Params, record_weights: bool =
     tx_c, tx_a = _optimizers(static)
     k_body, k_phi, key = jax.random.split(key, 3)
     w = jnp.zeros((2, n), F32)
-    vmax, vmin = exploration.init_extrema(nph)
+    vmax, vmin = exploration.init_extrema(nph, vmax=params.vmax_init, vmin=params.vmin_init)
     cap = static.epoch_cap
     agent = AgentState(
         w=w,
@@ -269,13 +270,23 @@ class _Kernel:
             wa=h.wa if h.wa.shape[-1] == 0 else put(h.wa, w[1]))
         key, k_seed = jax.random.split(s.key)
         z = jnp.zeros((), I32)
+        v_prev = jnp.zeros((), F32) if st.reset_value_prev else ag.v_prev
+        phi_expl, vmax, vmin = p.s0 * exploration.gaussian12(k_seed), ag.vmax, ag.vmin
+        if st.reset_step_evaluations == 2:
+            # exploration.reset_step_evaluations (Exp. 4): the NIMM reset branch evaluates the
+            # exploration once more after the re-seed, on phase 0 with the same V_{t-1}/100 as the
+            # step's own evaluation: Phi advances one extra step with a fresh Gaussian
+            key, k_extra = jax.random.split(key)
+            _, phi_expl, vmx0, vmn0, _ = exploration.step(
+                phi_expl, exploration.gaussian12(k_extra), p.value_scale * v_prev, vmax[0], vmin[0], p,
+                form=st.expl_form, update_before=st.expl_update_before, white=st.expl_white)
+            vmax, vmin = vmax.at[0].set(vmx0), vmin.at[0].set(vmn0)
         agent = ag.replace(
             w=w, opt_c=_tree_where(apply, oc, ag.opt_c), opt_a=_tree_where(apply, oa, ag.opt_a),
             pend=w if st.sequential_replay else jnp.zeros_like(ag.pend), centre0=centre0,
             x_prev=jnp.zeros_like(ag.x_prev), u_prev=jnp.zeros((), F32),
             phi_prev=jnp.zeros_like(ag.phi_prev), e_prev=jnp.zeros((), F32),
-            v_prev=jnp.zeros((), F32) if st.reset_value_prev else ag.v_prev,
-            r_prev=jnp.zeros((), F32), phi_expl=p.s0 * exploration.gaussian12(k_seed))
+            v_prev=v_prev, r_prev=jnp.zeros((), F32), phi_expl=phi_expl, vmax=vmax, vmin=vmin)
         task = tk.replace(
             sd=z, counter=z, phase_steps=z, stepnumber=z, final=jnp.zeros((), bool), above=jnp.zeros((), bool),
             reset_pending=jnp.zeros((), bool), epoch=new_epoch, explore_on=explore_on,
@@ -332,7 +343,12 @@ class _Kernel:
         eps, phi_expl, vmx, vmn, m = exploration.step(
             phi_expl, g, p.value_scale * ag.v_prev, ag.vmax[ph], ag.vmin[ph], p,
             form=st.expl_form, update_before=st.expl_update_before, white=st.expl_white)
-        u = policy.bind(a_t, eps, ico_out, ico_out != 0.0, test, ~tk.explore_on[ph], tk.epoch, p, parity=st.parity)
+        u_raw = policy.bind_unclipped(a_t, eps, ico_out, ico_out != 0.0, test, ~tk.explore_on[ph], tk.epoch, p,
+                                      parity=st.parity)
+        u = jnp.clip(u_raw, -p.final_clip, p.final_clip)
+        # the actor sample e_t: u - a (u after the final clip), or (learning.sample_clip, Exp. 4)
+        # clip(u - a, +-c) with u before the final clip
+        e_t = jnp.clip(u_raw - a_t, -p.sample_clip, p.sample_clip) if st.sample_unclipped else u - a_t
         # 8. learning sample --------------------------------------------------------------------
         learn = ~failure & (stepnumber >= st.learn_from_step) & act
         if not st.learn_in_test:
@@ -377,7 +393,7 @@ class _Kernel:
         agent = ag.replace(
             w=w, opt_c=opt_c, opt_a=opt_a, pend=pend,
             cand=jnp.where(learn & ~ag.cand_set, ag.x_prev, ag.cand), cand_set=ag.cand_set | learn,
-            x_prev=x, phi_prev=phi, idx_prev=ag.idx_prev if idx is None else idx, v_prev=v_t, e_prev=u - a_t, u_prev=u, r_prev=r, phi_expl=phi_expl,
+            x_prev=x, phi_prev=phi, idx_prev=ag.idx_prev if idx is None else idx, v_prev=v_t, e_prev=e_t, u_prev=u, r_prev=r, phi_expl=phi_expl,
             vmax=ag.vmax.at[ph].set(vmx), vmin=ag.vmin.at[ph].set(vmn), ico=ico_state, theta_prev=obs.theta)
         # 11. move, or teleport on failure ------------------------------------------------------
         new_body = _tree_where(failure, body.reset(s.body), body.step(s.body, motor_u, motor_go, p))

@@ -60,6 +60,11 @@ class Params:
     ray_filter: jnp.ndarray
     component_filter: jnp.ndarray
     distance_filter: jnp.ndarray
+    # Exp. 4 keys (issue 22); their defaults leave Exp. 1-3 bitwise unchanged
+    punishment: jnp.ndarray  # r = -punishment on a punished step
+    vmax_init: jnp.ndarray  # initial running extrema of the scaled V, per phase
+    vmin_init: jnp.ndarray
+    sample_clip: jnp.ndarray  # e = clip(u_unclipped - a, +-sample_clip) where Static.sample_unclipped
 
 
 def _opt(v, default):
@@ -83,6 +88,8 @@ def _values(cfg: Config) -> dict:
         noise=rb.noise, noise_coef=rb.noise_coef,
         bearing_filter=se.bearing_filter, ray_filter=se.ray_filter, component_filter=se.component_filter,
         distance_filter=se.distance_filter,
+        punishment=rw.punishment, vmax_init=ex.vmax_init, vmin_init=ex.vmin_init,
+        sample_clip=_opt(lr.sample_clip, INF),
     )
 
 
@@ -106,6 +113,8 @@ TRACED = {
     "robot.noise_coef": "noise_coef",
     "sensors.bearing_filter": "bearing_filter", "sensors.ray_filter": "ray_filter",
     "sensors.component_filter": "component_filter", "sensors.distance_filter": "distance_filter",
+    "reward.punishment": "punishment", "exploration.vmax_init": "vmax_init", "exploration.vmin_init": "vmin_init",
+    "learning.sample_clip": "sample_clip",
 }
 # Alias names used in the docs and CLIs
 ALIASES = {"eta": "learning.actor_lr", "lambda": "learning.critic_lr", "zeta": "exploration.zeta", "mu": "ico.mu"}
@@ -125,6 +134,10 @@ class Static:
     seq: tuple[int, ...]  # landmark index of each subgoal, in order
     inputs: tuple[tuple[str, int], ...]  # (signal, landmark index or -1)
     start: tuple[float, float, float]
+    reset_pose: tuple[float, float, float]  # pose of every teleport (robot.reset, else robot.start)
+    input_scale: tuple[float, ...]  # per input: x_d = scale * signal (1.0: the signal itself, no multiply)
+    sample_unclipped: bool  # the actor sample e is clip(u - a, +-sample_clip) with u before the final clip
+    reset_step_evaluations: int  # exploration evaluations in a trial's first step (2: the NIMM reset branch)
     dt: float
     body_radius: float
     collision: str  # "stop" | "slide"
@@ -192,6 +205,10 @@ def static_from_config(cfg: Config) -> Static:
         seq=tuple(names.index(n) for n in a.sequence),
         inputs=tuple((i.signal, names.index(i.landmark) if i.landmark else -1) for i in cfg.inputs),
         start=tuple(cfg.robot.start),
+        reset_pose=tuple(cfg.robot.reset if cfg.robot.reset is not None else cfg.robot.start),
+        input_scale=tuple(i.scale for i in cfg.inputs),
+        sample_unclipped=cfg.learning.sample_clip is not None,
+        reset_step_evaluations=cfg.exploration.reset_step_evaluations,
         dt=cfg.robot.dt,
         body_radius=cfg.robot.body_radius,
         collision=cfg.robot.collision,

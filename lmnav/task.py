@@ -15,7 +15,7 @@ F32, I32 = jnp.float32, jnp.int32
 
 @struct.dataclass
 class RewardOut:
-    r: jnp.ndarray  # reward of this step (-1, 0 or +1)
+    r: jnp.ndarray  # reward of this step (-punishment, 0 or +1)
     inside: jnp.ndarray  # a +1 step
     punish: jnp.ndarray  # a -1 step
     advance: jnp.ndarray  # the phase switched on this step
@@ -37,7 +37,8 @@ def reward_step(static, p, d_seq, rays, sd, counter, final, above_prev) -> Rewar
     else:
         advance = ~above & (counter > static.reward_steps) & ~final
         inside = ~above & ~advance & ~final & (d_seq[cur] < p.reward_radius)
-    r = jnp.where(punish, -1.0, jnp.where(inside, 1.0, 0.0)).astype(F32)
+    # reward.punishment (Exp. 4: 2); -p.punishment is -1.0 exactly by default
+    r = jnp.where(punish, -p.punishment, jnp.where(inside, 1.0, 0.0)).astype(F32)
     counter = jnp.where(advance, 0, counter + inside.astype(I32))
     sd = sd + advance.astype(I32)
     final = final | (advance & (sd >= nph))

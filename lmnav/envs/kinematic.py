@@ -55,6 +55,7 @@ class KinematicBody:
     collision: str  # "slide" | "stop"
     contact_turn: bool = False  # turn towards an obstacle the step pushes into (params.contact_turn_rate)
     speed_lag: bool = False  # the drive follows the command with time constant params.speed_lag (s)
+    reset_pose: tuple | None = None  # pose of every teleport (robot.reset); None: the start pose
 
     def init(self, key=None) -> KinState:
         x, y, h = self.start
@@ -62,7 +63,11 @@ class KinematicBody:
         return KinState(jnp.asarray(x, f), jnp.asarray(y, f), jnp.asarray(math.radians(h), f), jnp.asarray(0.0, f))
 
     def reset(self, state: KinState) -> KinState:
-        return self.init()
+        if self.reset_pose is None or tuple(self.reset_pose) == tuple(self.start):
+            return self.init()
+        x, y, h = self.reset_pose
+        f = jnp.float32
+        return KinState(jnp.asarray(x, f), jnp.asarray(y, f), jnp.asarray(math.radians(h), f), jnp.asarray(0.0, f))
 
     def step(self, state: KinState, u, go, params) -> KinState:
         drive, g = state.drive, go

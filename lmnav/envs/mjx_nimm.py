@@ -228,6 +228,9 @@ class MJXNimmBody:
         self.body_id = mujoco.mj_name2id(self.mj_model, mujoco.mjtObj.mjOBJ_BODY, "nimm")
         self._group = tuple(int(g == OBSTACLE_GROUP) for g in range(mujoco.mjNGROUP))
         self._ranges = jnp.asarray(static.rays.ranges, jnp.float32)
+        reset = getattr(static, "reset_pose", static.start)
+        self._reset0 = self._data0 if tuple(reset) == tuple(static.start) else self.place(
+            reset[0], reset[1], math.radians(reset[2]))  # robot.reset (Exp. 4: (26, -15) after trial #0)
 
     # -- Body protocol ---------------------------------------------------------------------
     def init(self, key=None) -> mjx.Data:
@@ -235,8 +238,9 @@ class MJXNimmBody:
         return self._data0
 
     def reset(self, state: mjx.Data) -> mjx.Data:
-        """Teleport to the start pose with zero velocities (LPZ ``restoreFromFile``)."""
-        return self._data0
+        """Teleport to the reset pose (robot.reset, else the start) with zero velocities (LPZ
+        ``restoreFromFile`` / ``place``)."""
+        return self._reset0
 
     def place(self, x, y, psi) -> mjx.Data:
         """The robot at rest at (x, y) m, heading psi (rad, CCW from +x), body centre 0.3 m high."""

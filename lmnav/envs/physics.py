@@ -23,6 +23,9 @@ def make_body(static: Static, physics: str = "kinematic"):
             return make_mjx_nimm_body(static)
         from lmnav.envs.mjx_amos import make_mjx_amos_body
 
+        if tuple(static.reset_pose) != tuple(static.start):
+            raise ConfigError("robot.reset: the MJX AMOS body teleports to robot.start only; leave robot.reset null")
+
         return make_mjx_amos_body(static)
     except ImportError as e:  # mujoco / mujoco-mjx not installed
         raise ConfigError(f"--physics mjx: MuJoCo MJX is not available ({e}); pip install -e .[mjx]") from None

@@ -17,9 +17,10 @@ def gaussian12(key, shape=()):
     return jnp.sum(jax.random.uniform(key, shape + (12,)), axis=-1) - 6.0
 
 
-def init_extrema(n_phases, dtype=jnp.float32):
-    """Per-phase running (Vmax, Vmin) of the scaled value, initialised at +-0.001."""
-    return jnp.full((n_phases,), 0.001, dtype), jnp.full((n_phases,), -0.001, dtype)
+def init_extrema(n_phases, dtype=jnp.float32, vmax=0.001, vmin=-0.001):
+    """Per-phase running (Vmax, Vmin) of the scaled value, initialised at vmax / vmin (Exp. 1-3:
+    +-0.001; Exp. 4: +-0.01, ``exploration.vmax_init`` / ``vmin_init``)."""
+    return jnp.full((n_phases,), vmax, dtype), jnp.full((n_phases,), vmin, dtype)
 
 
 def amplitude(v, vmax, vmin, v1_scale, v0_scale):

@@ -5,7 +5,8 @@ chosen; its low-passed bearing theta gives p = r0 = |theta|. Output (before the 
 ico = s * sign(theta) * (w1 |theta| + w0 |theta| [d < R]), s = +1 for bearings positive to the
 right (NIMM) and -1 for bearings positive to the left (AMOS), so ICO always steers towards the
 landmark. A lock disables ICO near a landmark: it is set when the nearest d < L and released
-when no landmark is within P (NIMM) or when the nearest-landmark index changes (AMOS).
+when no landmark is within P (NIMM Exp. 1, 2), when the nearest-landmark index changes (AMOS), or
+(``index_or_out``, NIMM Exp. 4) when the nearest index changes or none is within P.
 
 Learning (code rule "abs"): w1 += mu * | |theta_t| - |theta_old| | * |theta_t| while d < R,
 |theta| > theta_min, index >= current subgoal, that phase still explores, not locked, and (unless
@@ -55,9 +56,12 @@ def step(s: ICOState, d, theta, theta_prev, sd, explore_on, test, evaluate, p, *
     near = jnp.logical_and(any_in, dn < p.ico_L)
     if lock_release == "out_of_range":
         locked = jnp.logical_and(jnp.logical_or(s.locked, near), any_in)
-    else:  # index_change
+    elif lock_release == "index_change":
         changed = jnp.logical_and(any_in, idx != s.index)
         locked = jnp.logical_or(jnp.logical_and(s.locked, ~changed), near)
+    else:  # index_or_out (Exp. 4): the nearest index changed, "none within P" counting as a change
+        changed = jnp.logical_or(~any_in, idx != s.index)
+        locked = jnp.logical_and(jnp.logical_or(jnp.logical_and(s.locked, ~changed), near), any_in)
     active = jnp.logical_and(any_in, ~locked)
     reflex = (dn < p.ico_R).astype(th.dtype)
     out = sign * jnp.sign(th) * (s.w1 * ath + p.w0 * ath * reflex)

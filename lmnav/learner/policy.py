@@ -15,10 +15,15 @@ import jax.numpy as jnp
 
 def bind(a, eps, ico, ico_active, test, explore_off, epoch, p, *, parity: str = "code"):
     """Final action u (scalar). p: Params with explore_only_clip, explore_add_clip, final_clip."""
+    u = bind_unclipped(a, eps, ico, ico_active, test, explore_off, epoch, p, parity=parity)
+    return jnp.clip(u, -p.final_clip, p.final_clip)
+
+
+def bind_unclipped(a, eps, ico, ico_active, test, explore_off, epoch, p, *, parity: str = "code"):
+    """Algorithm 1 before the final clip (Exp. 4's actor sample is formed from it, spec exp4 §4.4)."""
     even = (epoch % 2) == 0
     explore_only = even if parity == "code" else ~even
     u_explore = jnp.where(ico_active, ico, jnp.clip(eps, -p.explore_only_clip, p.explore_only_clip))
     u_add = a + jnp.clip(eps, -p.explore_add_clip, p.explore_add_clip)
     u = jnp.where(jnp.logical_or(explore_only, ico_active), u_explore, u_add)
-    u = jnp.where(jnp.logical_or(test, explore_off), a, u)
-    return jnp.clip(u, -p.final_clip, p.final_clip)
+    return jnp.where(jnp.logical_or(test, explore_off), a, u)
