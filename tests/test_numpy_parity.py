@@ -40,7 +40,7 @@ def _setup(name, overrides, seed=0, w_scale=0.3, epoch=None):
     return st, p, body, s
 
 
-def _run_parity(st, p, body, s, n_steps):
+def _run_parity(st, p, body, s, n_steps, pend_atol=TOL):
     step = jax.jit(loop.make_step(st, body))
     ag = NumpyAgent.from_jax_state(st, p, s)
     diff = {k: 0.0 for k in SCALARS + ("pose", "pend", "w", "w1")}
@@ -76,7 +76,7 @@ def _run_parity(st, p, body, s, n_steps):
         diff["w"] = max(diff["w"], float(dw.max()))
         diff["w1"] = max(diff["w1"], abs(float(w1) - float(ag.ico_w1)))
         assert dpose <= TOL, (i, "pose")
-        assert np.all(dpend <= TOL + TOL * np.abs(pend)), (i, "pend", float(dpend.max()))
+        assert np.all(dpend <= pend_atol + TOL * np.abs(pend)), (i, "pend", float(dpend.max()))
         assert np.all(dw <= TOL + TOL * np.abs(w)), (i, "w", float(dw.max()))
         assert diff["w1"] <= TOL, (i, "w1")
         counts["trial_starts"] += int(starting)
@@ -193,3 +193,19 @@ def test_exp3_parity_wall_contact_turn():
     diff, counts = _run_parity(st, p, body, s, 500)
     _report("exp3 wall", diff, counts)
     assert counts["failures"] >= 1 and counts["punished"] > 0
+
+
+def test_exp4_parity_new_keys():
+    # Exp. 4: start 2 m west of S1 heading towards the NE tip of box b0 (ICO range and reflex,
+    # the -2 punishment, a ray failure), then the reset pose (26, -15) and phase timeouts (S1's
+    # ICO range, lock within L and release), 0.1 * d~ inputs, the unclipped actor
+    # sample, the extra exploration evaluation in each reset step, Vmax/Vmin from +-0.01
+    ov = ["reward.phase_timeout=120", "robot.start=[21, -4.5, 200]"]
+    st, p, body, s = _setup("exp4", ov, seed=4, w_scale=0.3, epoch=1)
+    assert st.reset_step_evaluations == 2 and st.sample_unclipped and st.reset_pose != st.start
+    # pending sums: 60 steps of -2 punishment add |delta phi| terms of ~2 that partly cancel; the
+    # window and the dense sums round differently by ~1e-5 of those magnitudes (max |pend| ~7)
+    diff, counts = _run_parity(st, p, body, s, 500, pend_atol=1e-4)
+    _report("exp4", diff, counts)
+    assert counts["trial_starts"] >= 2 and counts["batch_updates"] >= 2 and counts["ico_active"] > 0
+    assert counts["punished"] > 0 and counts["failures"] >= 2
