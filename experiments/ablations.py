@@ -93,6 +93,7 @@ def build_parser():
 
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
+    args.argv = list(sys.argv[1:] if argv is None else argv)
     return run_guarded(lambda: _main(args))
 
 
@@ -125,7 +126,7 @@ def _main(args) -> int:
         if args.out is None:
             fail("--merge needs --out")
         lanes, skipped = _read_lanes(args.merge)
-        return _write(args, base.name, cond, _rows(lanes), skipped, lanes)
+        return _write(args, base, cond, _rows(lanes), skipped, lanes)
     allv = variants_for(base)
     names = args.only or list(allv)
     unknown = [n for n in names if n not in allv]
@@ -135,10 +136,10 @@ def _main(args) -> int:
     cfgs = {n: variant_config(base, allv[n], cond) for n in names}  # validates every variant first
     def partial(lanes, skipped):  # after each batched call: the finished groups are on disk
         if args.out is not None:
-            _write(args, base.name, cond, _rows(lanes), skipped, lanes, echo=False)
+            _write(args, base, cond, _rows(lanes), skipped, lanes, echo=False)
 
     lanes, skipped = _run_variants(args, cfgs, first, nseeds, on_group=partial)
-    return _write(args, base.name, cond, _rows(lanes), skipped, lanes)
+    return _write(args, base, cond, _rows(lanes), skipped, lanes)
 
 
 def _run_variants(args, cfgs, first, nseeds, on_group=None):
@@ -174,10 +175,13 @@ def _run_variants(args, cfgs, first, nseeds, on_group=None):
         res = run_study(c0, chunk_steps=args.chunk_steps, progress=prog, batch=batch)
         prog.close()
         wa = np.abs(res.weights[:, 1]).max(-1)
+        group = dict(members=members, lanes=len(res.trials), device=res.device, wall_s=res.wall_s,
+                     compile_s=res.compile_s)  # for report.html (not in ablations_lanes.csv)
         for i, n in enumerate(res.conditions):
             lanes.append(dict(variant=n, seed=res.seeds[i], trials=res.trials[i], converged=bool(res.converged[i]),
                               diverged=bool(res.diverged[i]), w1=float(res.w1[i]), wa_absmax=float(wa[i]),
-                              epochs=int(res.epochs[i]), total_steps=int(res.total_steps[i])))
+                              epochs=int(res.epochs[i]), total_steps=int(res.total_steps[i]), group=group,
+                              last_reached=_last_reached(res, i)))
         print(f"{'+'.join(members)}: {len(res.trials)} lanes, wall {res.wall_s:.1f} s, "
               f"compile {res.compile_s:.1f} s on {res.device}", flush=True)
         lanes.sort(key=lambda r: (order[r["variant"]], r["seed"]))
@@ -225,9 +229,19 @@ def _read_lanes(dirs):
     return lanes, {}
 
 
-def _write(args, name, cond, rows, skipped, lanes=None, echo=True) -> int:
+def _last_reached(res, i):
+    """Phases the lane's last test trial reached (None without a test trial)."""
+    import numpy as np
+
+    tests = np.flatnonzero(np.asarray(res.history["test"][i][: int(res.epochs[i])]))
+    return int(res.history["reached"][i][tests[-1]]) if tests.size else None
+
+
+def _write(args, base, cond, rows, skipped, lanes=None, echo=True) -> int:
+    from lmnav.io.report import ablations_report
     from lmnav.io.results import atomic_write_text
 
+    name = base.name
     md = _markdown(name, cond, rows, skipped)
     if echo:
         for r in rows:
@@ -244,6 +258,8 @@ def _write(args, name, cond, rows, skipped, lanes=None, echo=True) -> int:
             atomic_write_text(args.out / "ablations_lanes.csv", ",".join(LANE_FIELDS) + "\n" + "\n".join(
                 ",".join("" if r[k] is None else str(r[k]) for k in LANE_FIELDS) for r in lanes) + "\n")
         _bar(rows, args.out / "ablations.png", f"{name} ({cond})")
+        ablations_report(base, cond, rows, lanes or [], args.out, skipped, args.argv, args.sets,
+                         variants=variants_for(base))
     return 0
 
 
@@ -274,7 +290,8 @@ def _bar(rows, path, title):
 
     label = {r["variant"]: f"{r['variant']}\n{round(r['converged_fraction'] * r['n'])}/{r['n']} conv." for r in rows}
     plot_condition_bars({label[r["variant"]]: r["mean"] for r in rows}, {label[r["variant"]]: r["sd"] for r in rows},
-                        None, path, title=title)
+                        None, path, title=title,
+                        counts={label[r["variant"]]: (round(r["converged_fraction"] * r["n"]), r["n"]) for r in rows})
 
 
 if __name__ == "__main__":

@@ -1,12 +1,22 @@
 """Replay a learned policy: one greedy trial (actor only, no exploration, no ICO) of a saved seed.
 
     python -m experiments.replay exp2 --checkpoint DIR [--seed I] [--condition C] [--out OUTDIR]
+                                 [--animate PATH.gif] [--physics mjx --video PATH.gif|.mp4]
 
 DIR is the --out directory of ``python -m experiments.stats`` (or its ``policies`` subdirectory).
 The config saved with the policies (every --set of the study applied) fixes the arena, the
 robot and the parameters; the experiment named on the command line must be the one they were
 learned on. Writes ``replay_<condition>_seed<I>.png`` (the arena with the path) and ``.csv``
 (step, x, y, psi, u, sd per control step) to OUTDIR (default: DIR/replay) and prints a summary.
+
+--animate PATH.gif: the learning of that seed as a GIF, one frame per test trial (E = 0, 10, 20,
+...): the lane is re-run with its per-trial weights recorded (bitwise the study's run where the
+policies carry its width schedule) and the weights of each test trial are driven greedily from the
+start; each frame names the trial and the targets reached. --physics mjx runs the greedy trial on
+the MuJoCo MJX robot (NIMM or AMOS II) instead of the body the policy was learned with; --video
+PATH (.gif, or .mp4 with an ffmpeg on PATH) renders it with MuJoCo's offscreen renderer
+(MUJOCO_GL=egl on a GPU machine, osmesa on a CPU one: apt-get install -y libosmesa6) and writes
+PATH's first frame as PATH.png (also --video-frame N: that frame).
 
 Exit codes: 0 done; 2 bad arguments, missing/corrupt policies, seed or condition out of range,
 wrong experiment, a seed whose learning diverged (one line on stderr).
@@ -34,6 +44,17 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--max-steps", type=int, default=None, help="cap on the control steps of the trial")
     ap.add_argument("--key", type=int, default=None,
                     help="PRNG seed of the sensor/motor noise (default: the one of the stats figures)")
+    ap.add_argument("--animate", type=Path, default=None, metavar="PATH.gif",
+                    help="write the learning of this seed (greedy path at every test trial) as a GIF")
+    ap.add_argument("--physics", choices=("kinematic", "mjx"), default=None,
+                    help="body of the greedy trial (default: the one the policies were learned with)")
+    ap.add_argument("--video", type=Path, default=None, metavar="PATH",
+                    help="with --physics mjx: render the greedy trial (.gif, or .mp4 with ffmpeg)")
+    ap.add_argument("--video-size", default="480x360", metavar="WxH", help="video frame size (default 480x360)")
+    ap.add_argument("--video-fps", type=float, default=10.0, help="video frames per second of simulated time "
+                                                                  "(default 10: one frame per 0.1 s)")
+    ap.add_argument("--video-frame", type=int, default=None, metavar="N",
+                    help="save frame N of the video as PNG (default: a frame one third into the trial)")
     return ap
 
 
@@ -80,6 +101,9 @@ def _main(args) -> int:
 
     if args.max_steps is not None and args.max_steps < 1:
         fail(f"--max-steps: must be >= 1, got {args.max_steps}")
+    from experiments._media import check_media_args
+
+    check_media_args(args)
     check_dir_arg(args.out, "--out")
     named = load_config(args.experiment)  # validates the experiment name / file
     w, meta = load(args.checkpoint)
@@ -118,7 +142,7 @@ def _main(args) -> int:
         fail(f"--checkpoint {args.checkpoint}: weights of shape {weights.shape} do not fit the config's "
              f"{batch.static.grid.size} RBF units")
     body = None
-    physics = meta.get("physics", "kinematic")
+    physics = args.physics or meta.get("physics", "kinematic")
     if physics != "kinematic":
         try:
             from lmnav.envs.physics import make_body
@@ -128,8 +152,10 @@ def _main(args) -> int:
             fail(f"the policies were learned with --physics {physics}, not available here ({e})")
     p = jax.tree_util.tree_map(lambda a: a[lane], batch.params)
     key = jax.random.PRNGKey(ROLLOUT_KEY if args.key is None else args.key)
+    from experiments._media import qpos_of
+
     roll = greedy_rollout(batch.static, weights, np.asarray(meta["centre0"][lane], np.float32), p, key,
-                          max_steps=args.max_steps, body=body)
+                          max_steps=args.max_steps, body=body, record=qpos_of if args.video else None)
     _, results_dir = locate(args.checkpoint)
     out = args.out if args.out is not None else results_dir / "replay"
     stem = f"replay_{safe_name(cond)}_seed{args.seed}"
@@ -146,6 +172,9 @@ def _main(args) -> int:
           f"{length:.1f} m, reached {roll['reached']} of {nph} targets"
           + (" (final goal)" if roll["reached"] >= nph else ""))
     print(f"wrote {png} and {csv}")
+    from experiments._media import animate_and_video
+
+    animate_and_video(args, cfg, meta, batch, lane, weights, key, body, physics, roll, f"{cfg.name} {cond} seed {args.seed}")
     return 0
 
 

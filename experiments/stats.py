@@ -157,6 +157,9 @@ def _main(args, argv) -> int:
     print(report(cfg, res), flush=True)
     if args.out is not None:
         files = write_outputs(cfg, res, args.out, figures=not args.no_figures, body=body, log=log)
+        from lmnav.io.report import study_report
+
+        files.append(study_report(cfg, res, args.out, argv, args.sets))
         root = args.out.resolve()
         names = sorted({(Path(f).resolve().relative_to(root).parts[0] if Path(f).resolve().is_relative_to(root)
                          else str(f)) for f in files})

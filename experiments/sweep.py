@@ -152,6 +152,9 @@ def _main(args) -> int:
                 for value, name in (("mean", "trials"), ("converged_fraction", "converged")):
                     path = out / f"heatmap_{name}_{_short(a)}_{_short(b)}{suffix}.png"
                     files.append(sw.plot_heatmap(res, a, b, value, path, condition=c))
+    from lmnav.io.report import sweep_report
+
+    files.append(sweep_report(cfg, res, out, args.argv, args.sets))
     print(f"wrote {', '.join(str(f) for f in files)}")
     return 0
 

@@ -518,7 +518,9 @@ def policies_meta(cfg: Config, res: StudyResult) -> dict:
             "condition_names": list(res.condition_names), "conditions": list(res.conditions),
             "seeds": [int(s) for s in res.seeds], "trials": res.trials,
             "converged": [bool(x) for x in res.converged], "diverged": [bool(x) for x in res.diverged],
-            "centre0": np.asarray(c0, np.float32).tolist(), "fingerprint": res.extra.get("fingerprint", "")}
+            "centre0": np.asarray(c0, np.float32).tolist(), "fingerprint": res.extra.get("fingerprint", ""),
+            # the lane-compaction schedule: lets experiments.replay --animate re-run a lane bitwise
+            "chunk_steps": res.extra.get("chunk_steps"), "widths": list(res.extra.get("widths") or [])}
 
 
 def write_outputs(cfg: Config, res: StudyResult, out: Path, figures: bool = True, body=None,
@@ -598,6 +600,19 @@ def trace_lane(cfg: Config, res: StudyResult, lane: int, body=None):
     return batch, s, int(s.task.epoch) - static.first_epoch, True
 
 
+def trace_saved_lane(cfg: Config, meta: dict, lane: int, body=None):
+    """:func:`trace_lane` for one lane of saved policies (``policies_meta``): the same re-run,
+    bitwise where the policies carry the width schedule (saved since report.html / --animate)."""
+    import types
+
+    conds = list(meta["conditions"])
+    like = types.SimpleNamespace(
+        condition_names=list(meta["condition_names"]), physics=meta.get("physics", "kinematic"),
+        lanes_of=lambda c: [i for i, x in enumerate(conds) if x == c],
+        extra={"seed": int(meta["seed"]), "widths": meta.get("widths"), "chunk_steps": meta.get("chunk_steps")})
+    return trace_lane(cfg, like, lane, body)
+
+
 def path_csv_text(roll: dict) -> str:
     buf = io.StringIO()
     wr = csv.writer(buf, lineterminator="\n")
@@ -632,7 +647,9 @@ def write_figures(cfg: Config, res: StudyResult, out: Path, body=None,
                                                {k: v.mean for k, v in cfg.paper}, out / "conditions.png",
                                                title=f"{cfg.name}: mean trials to convergence\n(converged: "
                                                      + ", ".join(f"{c} {summ[c]['converged']}/{summ[c]['n']}"
-                                                                 for c in res.condition_names) + ")"))
+                                                                 for c in res.condition_names) + ")",
+                                               counts={c: (summ[c]["converged"], summ[c]["n"])
+                                                       for c in res.condition_names}))
     lane = pick_trace_lane(res)
     if lane is None:
         log("figures: every lane diverged, no weight traces or greedy path")

@@ -771,7 +771,8 @@ def plot_heatmap(result, x: str, y: str, value: str, path, condition: Optional[s
 
     ``result`` is a SweepResult or its table. Rows with the same (x, y) (other swept keys) are
     averaged. With several conditions in the table, ``condition`` picks one. Cells without a
-    value (no seed converged) are grey and marked "-".
+    value (no seed converged) are grey and marked "-". A map of a trial statistic (mean, median,
+    ...) writes under each value how many of the cell's runs converged ("3/4 conv.").
     """
     import io
 
@@ -801,6 +802,11 @@ def plot_heatmap(result, x: str, y: str, value: str, path, condition: Optional[s
     ys = np.sort(df[yc].unique())
     grid_v = df.groupby([yc, xc])[vc].mean().unstack(xc).reindex(index=ys, columns=xs)
     Z = grid_v.to_numpy(dtype=float)
+    counts = None  # converged / runs per cell (over the rows averaged into it), for the trial statistics
+    if vc != "converged_fraction" and {"converged", "n"} <= set(df.columns):
+        g = df.groupby([yc, xc])[["converged", "n"]].sum()
+        counts = (g["converged"].unstack(xc).reindex(index=ys, columns=xs).to_numpy(),
+                  g["n"].unstack(xc).reindex(index=ys, columns=xs).to_numpy())
 
     fig = Figure(figsize=(1.2 + 0.9 * max(len(xs), 3), 1.0 + 0.75 * max(len(ys), 3)), dpi=100)
     FigureCanvasAgg(fig)
@@ -826,6 +832,8 @@ def plot_heatmap(result, x: str, y: str, value: str, path, condition: Optional[s
                     txt = f"{v:.2f}" if vc == "converged_fraction" else f"{v:.3g}"
                     r, g, b, _ = cm(im.norm(v))
                     col = "white" if 0.299 * r + 0.587 * g + 0.114 * b < 0.5 else "black"
+                if counts is not None and np.isfinite(counts[1][i, j]):
+                    txt += f"\n{int(counts[0][i, j])}/{int(counts[1][i, j])} conv."
                 ax.text(j, i, txt, ha="center", va="center", fontsize=8, color=col)
     if title is None:
         exp = result.experiment if isinstance(result, SweepResult) else ""

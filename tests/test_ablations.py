@@ -35,6 +35,19 @@ def test_variants_grouped_duplicates_named(full):
         assert (full / name).stat().st_size > 0
 
 
+def test_report_html(full):
+    from report_check import check_report
+
+    page = check_report(full / "report.html", n_images=1, per_seed_rows=8,
+                        sections=("Variants", "Figures", "Per seed", "Provenance"))
+    variants = next(t for t in page.tables if t["head"][:2] == ["variant", "overrides"])
+    assert [r[:2] for r in variants["rows"]] == [["code", "(the default)"], ["no_ico", "ico.enabled=false"]]
+    text = "".join(page.text)
+    assert "online is the same configuration as code" in text
+    calls = next(t for t in page.tables if t["head"] == ["variants", "lanes", "device", "wall", "compile"])
+    assert calls["rows"][0][:2] == ["code+no_ico", "8"]
+
+
 def test_seed_ranges_merge_to_the_full_run(full, tmp_path):
     parts = []
     for rng in ("0:2", "2:4"):

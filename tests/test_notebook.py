@@ -1,5 +1,6 @@
 """The sweep notebook runs end to end in its small mode (LMNAV_NOTEBOOK_SMALL=1: 2 x 2 grids, 2 seeds,
-epoch cap 12) with nbclient and the venv's python3 kernel, and shows its four heatmaps."""
+epoch cap 12) with nbclient and the venv's python3 kernel, and shows its four heatmaps plus the four of
+the committed larger sweeps (docs/results/sweep_exp1_*.json), whose reading is not empty."""
 
 from pathlib import Path
 
@@ -31,9 +32,15 @@ def test_notebook_runs_small(tmp_path, monkeypatch):
     outputs = [o for c in nb.cells if c.cell_type == "code" for o in c.outputs]
     assert not [o for o in outputs if o.output_type == "error"]
     images = [o for o in outputs if o.output_type == "display_data" and "image/png" in o.get("data", {})]
-    assert len(images) == 4  # mean trials + converged fraction, for each of the two sweeps
+    # mean trials + converged fraction, for each of the two sweeps run here and the two committed ones
+    assert len(images) == 8
     text = "".join(o.get("text", "") for o in outputs if o.output_type == "stream")
     assert "SMALL mode" in text and "zeta x mu" in text and "P x R" in text
     figs = sorted(p.name for p in (tmp_path / "figs").iterdir())
-    assert figs == ["heatmap_converged_P_R.png", "heatmap_converged_zeta_mu.png",
-                    "heatmap_trials_P_R.png", "heatmap_trials_zeta_mu.png"]
+    assert figs == sorted(f"heatmap_{v}_{t}{c}.png" for v in ("converged", "trials") for t in ("P_R", "zeta_mu")
+                          for c in ("", "_committed"))
+    # the committed results give a real reading at test size: some cell converged, with a best cell
+    committed = text[text.index("committed zeta x mu"):]
+    assert "no seed converged" not in committed and committed.count("best cell:") == 2
+    frac = [float(ln.split("max ")[1].split(";")[0]) for ln in committed.splitlines() if "converged fraction:" in ln]
+    assert len(frac) == 2 and min(frac) > 0

@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 
 from conftest import TINY, nontrivial_png, run_module
+from report_check import check_report
 
 from experiments import replay
 from lmnav import experiment, loop
@@ -57,6 +58,41 @@ def test_exp2_figures_and_progress(exp2):
 # --------------------------------------------------------------------------------------------
 # Saved policies
 # --------------------------------------------------------------------------------------------
+
+
+def test_exp2_report_html(exp2):
+    out = exp2[0] / "out"
+    pngs = sorted(p.name for p in out.glob("*.png"))
+    page = check_report(out / "report.html", n_images=len(pngs), per_seed_rows=2,
+                        sections=("Trials to convergence", "Figures", "Per seed", "Provenance"))
+    assert sorted(i["alt"] for i in page.images) == pngs
+    stats = [t for t in page.tables if t["head"][:4] == ["", "ours", "paper", "authors' files"]]
+    rows = {r[0]: r[1:] for r in stats[0]["rows"]}
+    assert rows["n"][0] == "2" and rows["mean"][1] == "258.00" and rows["sd"][2] == "161.05"  # paper, authors
+    seeds = next(t for t in page.tables if "sortable" in t["cls"])
+    assert [r[:3] for r in seeds["rows"]] == [["with_ico", "0", "epoch cap"], ["with_ico", "1", "epoch cap"]]
+    prov = dict(r[:2] for t in page.tables if "prov" in t["cls"] for r in t["rows"])
+    assert prov["overrides (--set)"] == "learning.epoch_cap=6" and prov["device"].startswith("cpu")
+    assert "python -m experiments.stats exp2" in prov["command"]
+
+
+def test_replay_animate_gif_of_the_test_trials(exp2, tmp_path, capsys):
+    from PIL import Image, ImageSequence
+
+    base, _ = exp2
+    gif = tmp_path / "learn.gif"
+    rc = replay.main(["exp2", "--checkpoint", str(base / "out"), "--seed", "1", "--out", str(tmp_path / "r"),
+                      "--animate", str(gif)])
+    out = capsys.readouterr().out
+    assert rc == 0, out
+    tests = [ln.split(",") for ln in (base / "out/tests.csv").read_text().splitlines()[1:]]
+    mine = [t for t in tests if t[0] == "1"]  # seed 1's test trials (E = 0 at this cap)
+    frames = list(ImageSequence.Iterator(Image.open(gif)))
+    assert len(frames) == len(mine) >= 1
+    assert "the re-run reproduces the saved weights bitwise" in out
+    assert f"{len(mine)} test trials" in out
+    img = np.asarray(frames[0].convert("RGB"))
+    assert img.shape[0] > 300 and img.std() > 10
 
 
 def test_policies_hold_weights_and_centre0_of_every_lane(exp2):
@@ -114,6 +150,10 @@ def _bad(exp2, tmp_path):
         (["exp2", "--checkpoint", str(tmp_path / "empty")], "no readable policies"),
         (["exp2", "--checkpoint", out, "--out", str(tmp_path / "afile")], "not a directory"),
         (["exp2", "--checkpoint", out, "--max-steps", "0"], "--max-steps"),
+        (["exp2", "--checkpoint", out, "--animate", str(tmp_path / "a.png")], "--animate"),
+        (["exp2", "--checkpoint", out, "--video", str(tmp_path / "v.gif")], "--video needs --physics mjx"),
+        (["exp2", "--checkpoint", out, "--physics", "mjx", "--video", str(tmp_path / "v.avi")], "give a .gif or .mp4"),
+        (["exp2", "--checkpoint", out, "--video-size", "big"], "--video-size"),
     ]
 
 

@@ -278,8 +278,14 @@ def test_cli_writes_outputs(tmp_path):
               "--set", "learning.epoch_cap=4", "--condition", "with_ico", "--out", str(out), "--quiet"])
     assert p.returncode == 0, p.stderr[-3000:]
     names = sorted(os.listdir(out))
-    assert names == ["heatmap_converged_zeta_mu.png", "heatmap_trials_zeta_mu.png", "sweep.csv", "sweep.json",
-                     "sweep_seeds.csv"]
+    assert names == ["heatmap_converged_zeta_mu.png", "heatmap_trials_zeta_mu.png", "report.html", "sweep.csv",
+                     "sweep.json", "sweep_seeds.csv"]
+    from report_check import check_report
+
+    page = check_report(out / "report.html", n_images=2, per_seed_rows=8, sections=("Table", "Figures", "Per seed",
+                                                                                    "Provenance"))
+    table = next(t for t in page.tables if "sortable" in t["cls"] and len(t["rows"]) == 4)
+    assert table["head"][:3] == ["condition", "exploration.zeta", "ico.mu"]
     import pandas as pd
 
     t = pd.read_csv(out / "sweep.csv")

@@ -3,7 +3,7 @@
 Every function renders one figure, writes it as PNG atomically (the bytes go to a temporary file
 in the destination directory, then ``os.replace``) and returns the path.
 
-* :func:`plot_arena` - the arena from above (Figs. 2a/3a/4a)
+* :func:`plot_arena` - the arena from above (Figs. 2a/3a/4a); :func:`draw_arena` into a given axes
 * :func:`plot_weight_traces` - actor weights over trials (Figs. 2b/3c/4c)
 * :func:`plot_ico_trace` - the ICO weight w1 over trials (Figs. 3b/4b)
 * :func:`plot_condition_bars` - mean trials per condition, paper values marked (Fig. 2c)
@@ -22,11 +22,13 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.patches import Circle, FancyArrow, Patch, Polygon, Rectangle
 from matplotlib.lines import Line2D
+from matplotlib.ticker import MaxNLocator
 
 from lmnav.io.results import atomic_write_bytes
 
 __all__ = [
     "plot_arena",
+    "draw_arena",
     "plot_weight_traces",
     "plot_ico_trace",
     "plot_condition_bars",
@@ -82,11 +84,18 @@ def plot_arena(cfg, trajectory: Optional[np.ndarray], path, title: Optional[str]
     labelled with their name and, for subgoals/goal, their order in ``cfg.arena.sequence``;
     transmitters and other inputs in a different colour; the start pose with a heading arrow.
     """
+    fig = _new_figure((6.4, 6.4))
+    draw_arena(fig.add_subplot(1, 1, 1), cfg, trajectory, title)
+    return _save(fig, path)
+
+
+def draw_arena(ax, cfg, trajectory: Optional[np.ndarray], title: Optional[str] = None, ghosts=(),
+               legend: bool = True) -> None:
+    """Draw the arena of :func:`plot_arena` into ``ax`` (also used for the learning animation);
+    ``ghosts``: earlier paths ((N, 2) arrays), drawn thin and grey under ``trajectory``."""
     a = cfg.arena
     (x0, x1), (y0, y1), t = a.x_range, a.y_range, a.wall_thickness
     span = max(x1 - x0, y1 - y0)
-    fig = _new_figure((6.4, 6.4))
-    ax = fig.add_subplot(1, 1, 1)
 
     # walls: four rectangles outside the inner faces (corners covered by the west/east walls)
     walls = [
@@ -130,6 +139,10 @@ def plot_arena(cfg, trajectory: Optional[np.ndarray], path, title: Optional[str]
         xs += [px - lm.radius - label_off, px + lm.radius + 6 * label_off]
         ys += [py - lm.radius - label_off, py + lm.radius + 2 * label_off]
 
+    for g in ghosts:
+        g = np.asarray(g, dtype=float)
+        if g.ndim == 2 and len(g):
+            ax.plot(g[:, 0], g[:, 1], color="#999999", lw=0.6, alpha=0.45, zorder=3)
     if trajectory is not None:
         tr = np.asarray(trajectory, dtype=float)
         if tr.ndim != 2 or tr.shape[1] < 2:
@@ -174,8 +187,10 @@ def plot_arena(cfg, trajectory: Optional[np.ndarray], path, title: Optional[str]
                               mec=_ROLE_STYLE["unused"][1], label="unused"))
     if trajectory is not None:
         handles.append(Line2D([], [], color="#ff7f0e", label="trajectory"))
-    ax.legend(handles=handles, loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8, frameon=False)
-    return _save(fig, path)
+    if len(ghosts):
+        handles.append(Line2D([], [], color="#999999", lw=0.6, label="earlier tests"))
+    if legend:
+        ax.legend(handles=handles, loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8, frameon=False)
 
 
 # --------------------------------------------------------------------------------------------
@@ -245,11 +260,15 @@ def _paper_mean(v):
 
 
 def plot_condition_bars(means: Mapping[str, float], sds: Optional[Mapping[str, float]], paper: Optional[Mapping],
-                        path, title: Optional[str] = None) -> Path:
+                        path, title: Optional[str] = None,
+                        counts: Optional[Mapping[str, tuple[int, int]]] = None) -> Path:
     """Mean trials to convergence per condition (bars, +- sd), paper values marked (Fig. 2c).
 
     ``paper`` maps condition -> mean (a number, a dict with ``mean``, or a PaperValue); ``Config.paper``
-    (a tuple of pairs) works too. A ``None`` mean (no run converged) draws no bar.
+    (a tuple of pairs) works too. ``counts`` maps condition -> (converged, n). A ``None`` mean (no
+    run converged) draws no bar but a "0/n converged" mark ("no run converged" without counts).
+    When no condition has a mean and no paper value is given, the figure has no y axis (there is
+    nothing to measure) and says so.
     """
     if paper is not None and not isinstance(paper, Mapping):
         paper = dict(paper)
@@ -261,23 +280,38 @@ def plot_condition_bars(means: Mapping[str, float], sds: Optional[Mapping[str, f
     s = np.array([np.nan if (sds or {}).get(n) is None else float(sds[n]) for n in names])
     ax.bar(x, np.nan_to_num(m), yerr=np.where(np.isfinite(s), s, 0.0), capsize=6, color="#7aa6d6",
            edgecolor="black", lw=0.8, label="this reproduction (mean $\\pm$ sd)")
-    for xi, mi in zip(x, m):
+    for xi, mi, n in zip(x, m, names):
         if np.isfinite(mi):
             ax.annotate(f"{mi:.1f}", (xi, mi), xytext=(8, 2), textcoords="offset points", fontsize=8)
+        else:
+            c = (counts or {}).get(n)
+            ax.annotate(f"{c[0]}/{c[1]}\nconverged" if c is not None else "no run\nconverged", (xi, 0.0),
+                        xytext=(0, 4), textcoords="offset points", ha="center", va="bottom", fontsize=8,
+                        color="#7f1010", bbox=dict(boxstyle="round,pad=0.2", facecolor="white", edgecolor="#7f1010"))
+    has_paper = False
     if paper:
         pv = [_paper_mean(paper.get(n)) for n in names]
         px = [xi for xi, v in zip(x, pv) if v is not None]
         py = [float(v) for v in pv if v is not None]
         if px:
+            has_paper = True
             ax.scatter(px, py, marker="D", s=60, color="#d62728", zorder=5, label="paper")
             for xi, yi in zip(px, py):
                 ax.annotate(f"{yi:g}", (xi, yi), xytext=(-8, 2), textcoords="offset points", fontsize=8,
                             color="#d62728", ha="right")
     ax.set_xticks(x)
     ax.set_xticklabels([n.replace("_", " ") for n in names])
+    ax.set_title(title if title is not None else "mean trials until an optimal policy")
+    if not np.isfinite(m).any() and not has_paper:  # nothing to measure: no axis with a made-up scale
+        ax.set_ylim(0.0, 1.0)
+        ax.set_yticks([])
+        for side in ("left", "right", "top"):
+            ax.spines[side].set_visible(False)
+        ax.text(0.5, 0.6, "no run converged in any condition:\nno trials to convergence to show", ha="center",
+                va="center", transform=ax.transAxes, fontsize=10)
+        return _save(fig, path)
     ax.set_ylabel("trials to convergence")
     ax.set_ylim(bottom=0)
-    ax.set_title(title if title is not None else "mean trials until an optimal policy")
     ax.legend(fontsize=8, loc="upper left")
     ax.grid(True, axis="y", lw=0.3, alpha=0.5)
     return _save(fig, path)
@@ -304,6 +338,7 @@ def plot_histogram(trials: Sequence[Optional[int]], path, paper_mean: Optional[f
         ax.axvline(paper_mean, color="#d62728", lw=1.5, label=f"paper mean {paper_mean:g}")
     ax.set_xlabel("trials to convergence")
     ax.set_ylabel("runs")
+    ax.yaxis.set_major_locator(MaxNLocator(integer=True))  # run counts are whole numbers
     t = title if title is not None else "trials to convergence"
     ax.set_title(f"{t} (n={n}, censored={n_cens})")
     ax.legend(fontsize=8)
