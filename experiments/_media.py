@@ -81,8 +81,8 @@ def animate_and_video(args, cfg, meta, batch, lane, weights, key, body, physics,
         sd = np.asarray(roll["sd"])
         w, h = args.video_wh
         try:
-            frames = render_mujoco(body.mj_model, qpos, width=w, height=h, every=every,
-                                   distance=6.0 if batch.static.kind == "nimm" else 2.5,
+            frames = render_mujoco(body.xml, qpos, width=w, height=h, every=every,
+                                   distance=3.5 if batch.static.kind == "nimm" else 2.0,
                                    overlay=lambda i: (f"{tag}, MJX {batch.static.kind.upper()}: t = {i * every * dt:.1f} s\n"
                                                       f"reached {int(sd[min(i * every, len(sd) - 1)])}/{nph}"
                                                       f" (targets {', '.join(seq)})"))

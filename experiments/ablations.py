@@ -285,14 +285,11 @@ def _markdown(name, cond, rows, skipped=None):
 
 def _bar(rows, path, title):
     """Mean ± sd of the converged runs per variant; each label carries the converged count, and a
-    variant with no converged run has no bar."""
+    variant with no converged run has no bar but a "0/n converged" mark."""
     from lmnav.io.plots import plot_condition_bars
 
-    label = {r["variant"]: f"{r['variant']}\n{round(r['converged_fraction'] * r['n'])}/{r['n']} conv." for r in rows}
-    plot_condition_bars({label[r["variant"]]: r["mean"] for r in rows}, {label[r["variant"]]: r["sd"] for r in rows},
-                        None, path, title=title,
-                        counts={label[r["variant"]]: (round(r["converged_fraction"] * r["n"]), r["n"]) for r in rows})
-
+    plot_condition_bars({r["variant"]: r["mean"] for r in rows}, {r["variant"]: r["sd"] for r in rows}, None, path,
+                        title=title, counts={r["variant"]: (round(r["converged_fraction"] * r["n"]), r["n"]) for r in rows})
 
 if __name__ == "__main__":
     sys.exit(main())

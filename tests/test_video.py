@@ -56,11 +56,11 @@ from lmnav.config import load_config
 from lmnav.envs.mjx_nimm import make_nimm_mjcf
 from lmnav.params import static_from_config
 
-m = mujoco.MjModel.from_xml_string(make_nimm_mjcf(static_from_config(load_config("exp1"))))
-q0 = np.asarray(m.qpos0, np.float64)
+xml = make_nimm_mjcf(static_from_config(load_config("exp1")))
+q0 = np.asarray(mujoco.MjModel.from_xml_string(xml).qpos0, np.float64)
 q1 = q0.copy()
-q1[0] += 1.0  # the robot 1 m further along x: the tracking camera follows, the floor moves
-frames = animate.render_mujoco(m, np.stack([q0, q1]), width=160, height=120, overlay=lambda i: f"frame {i}")
+q1[0] += 0.5  # the robot 0.5 m further along x: the tracking camera follows, the checker floor moves
+frames = animate.render_mujoco(xml, np.stack([q0, q1]), width=160, height=120, overlay=lambda i: f"frame {i}")
 np.save(sys.argv[1], np.stack(frames))
 animate.write_frames(frames, sys.argv[2])
 print("OK")

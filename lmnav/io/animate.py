@@ -217,31 +217,61 @@ def setup_gl() -> str:
     return gl
 
 
-def render_mujoco(mj_model, qpos: np.ndarray, width: int = 480, height: int = 360, every: int = 1,
-                  track_body: Optional[str] = None, distance: float = 5.0, elevation: float = -35.0,
-                  azimuth: Optional[Callable[[np.ndarray], float]] = None,
-                  overlay: Optional[Callable[[int], str]] = None) -> list[np.ndarray]:
-    """RGB frames of ``mj_model`` posed at ``qpos[::every]`` (kinematics only: mj_forward).
+def render_model(xml: str):
+    """A copy of a robot's MJCF compiled for rendering only: a checker floor (1 m squares, so
+    that motion shows), a sky and opaque landmark spheres. Bodies, joints and the qpos layout are
+    those of the physics model."""
+    import mujoco
 
-    The free camera tracks ``track_body`` (default: the first body with a free joint) from
-    ``distance`` m at ``elevation`` degrees; ``azimuth(qpos)`` (degrees) turns it with the robot.
-    ``overlay(i)`` gives a text line drawn on frame i (with pillow). Raises :class:`VideoError`
-    where no GL backend exists.
+    spec = mujoco.MjSpec.from_string(xml)
+    spec.add_texture(name="lmnav_floor", type=mujoco.mjtTexture.mjTEXTURE_2D,
+                     builtin=mujoco.mjtBuiltin.mjBUILTIN_CHECKER, rgb1=[0.80, 0.80, 0.76], rgb2=[0.64, 0.66, 0.62],
+                     width=256, height=256)
+    spec.add_texture(name="lmnav_sky", type=mujoco.mjtTexture.mjTEXTURE_SKYBOX,
+                     builtin=mujoco.mjtBuiltin.mjBUILTIN_GRADIENT, rgb1=[0.55, 0.70, 0.90], rgb2=[0.95, 0.96, 1.0],
+                     width=256, height=256)
+    mat = spec.add_material(name="lmnav_floor")
+    mat.textures[mujoco.mjtTextureRole.mjTEXROLE_RGB] = "lmnav_floor"
+    mat.texrepeat, mat.texuniform = [1.0, 1.0], True
+    for g in spec.geoms:
+        if g.type == mujoco.mjtGeom.mjGEOM_PLANE:
+            g.material = "lmnav_floor"
+    for st in spec.sites:
+        st.rgba = [0.85, 0.1, 0.1, 1.0]
+    return spec.compile()
+
+
+def _yaw_deg(q: np.ndarray) -> float:
+    w, x, y, z = q[3], q[4], q[5], q[6]
+    return float(np.degrees(np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))))
+
+
+def render_mujoco(model, qpos: np.ndarray, width: int = 480, height: int = 360, every: int = 1,
+                  track_body: Optional[str] = None, distance: float = 3.5, elevation: float = -25.0,
+                  follow: bool = True, overlay: Optional[Callable[[int], str]] = None) -> list[np.ndarray]:
+    """RGB frames of a MuJoCo model posed at ``qpos[::every]`` (kinematics only: mj_forward).
+
+    ``model``: an MjModel, or an MJCF string (then decorated by :func:`render_model`). The camera
+    tracks ``track_body`` (default: the body of the first free joint, whose qpos[3:7] give the
+    heading) from ``distance`` m at ``elevation`` degrees, behind the robot (``follow``: its
+    azimuth follows the heading, low-passed) or from a fixed side. ``overlay(i)`` gives the text
+    drawn on frame i (pillow). Raises :class:`VideoError` where no GL backend exists.
     """
     setup_gl()
     try:
         import mujoco
     except ImportError as e:
         raise VideoError(f"MuJoCo is not installed ({e}): pip install -e '.[mjx]'") from None
-    m = mj_model
+    m = render_model(model) if isinstance(model, str) else model
     m.vis.global_.offwidth = max(int(m.vis.global_.offwidth), width)
     m.vis.global_.offheight = max(int(m.vis.global_.offheight), height)
     d = mujoco.MjData(m)
+    free = [j for j in range(m.njnt) if m.jnt_type[j] == mujoco.mjtJoint.mjJNT_FREE]
     if track_body is None:
-        free = [int(m.jnt_bodyid[j]) for j in range(m.njnt) if m.jnt_type[j] == mujoco.mjtJoint.mjJNT_FREE]
-        bid = free[0] if free else 0
+        bid = int(m.jnt_bodyid[free[0]]) if free else 0
     else:
         bid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, track_body)
+    qadr = int(m.jnt_qposadr[free[0]]) if free else None
     try:
         r = mujoco.Renderer(m, height, width)
     except Exception as e:  # noqa: BLE001 - GL context creation fails in many ways
@@ -250,15 +280,17 @@ def render_mujoco(mj_model, qpos: np.ndarray, width: int = 480, height: int = 36
     cam = mujoco.MjvCamera()
     cam.type = mujoco.mjtCamera.mjCAMERA_TRACKING
     cam.trackbodyid = bid
-    cam.distance, cam.elevation = distance, elevation
-    opt = mujoco.MjvOption()
-    frames = []
+    cam.distance, cam.elevation, cam.azimuth = distance, elevation, 90.0
+    frames, az = [], None
     try:
         for i in range(0, len(qpos), max(1, int(every))):
             d.qpos[:] = qpos[i]
             mujoco.mj_forward(m, d)
-            cam.azimuth = 90.0 if azimuth is None else float(azimuth(qpos[i]))
-            r.update_scene(d, camera=cam, scene_option=opt)
+            if follow and qadr is not None:
+                yaw = _yaw_deg(np.asarray(qpos[i][qadr:qadr + 7]))
+                az = yaw if az is None else az + 0.3 * (((yaw - az + 180.0) % 360.0) - 180.0)
+                cam.azimuth = az
+            r.update_scene(d, camera=cam)
             img = r.render().copy()
             if overlay is not None:
                 img = _text(img, overlay(i))

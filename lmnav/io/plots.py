@@ -300,7 +300,9 @@ def plot_condition_bars(means: Mapping[str, float], sds: Optional[Mapping[str, f
                 ax.annotate(f"{yi:g}", (xi, yi), xytext=(-8, 2), textcoords="offset points", fontsize=8,
                             color="#d62728", ha="right")
     ax.set_xticks(x)
-    ax.set_xticklabels([n.replace("_", " ") for n in names])
+    ax.set_xticklabels([n.replace("_", " ") + (f"\n{counts[n][0]}/{counts[n][1]} converged"
+                                                if counts and n in counts and np.isfinite(m[i]) else "")
+                        for i, n in enumerate(names)])
     ax.set_title(title if title is not None else "mean trials until an optimal policy")
     if not np.isfinite(m).any() and not has_paper:  # nothing to measure: no axis with a made-up scale
         ax.set_ylim(0.0, 1.0)
@@ -317,6 +319,18 @@ def plot_condition_bars(means: Mapping[str, float], sds: Optional[Mapping[str, f
     return _save(fig, path)
 
 
+def _trial_bins(vals: np.ndarray, most: int = 30) -> np.ndarray:
+    """Bin edges centred on the values trials to convergence can take: they are spaced by the
+    test-trial period (their common step, found as the gcd of the differences), so a bin never
+    falls between two possible values and a single run still gets a visible bar."""
+    v = vals.astype(np.int64)
+    lo, hi = int(v.min()), int(v.max())
+    q = int(np.gcd.reduce(v - lo)) if hi > lo else 10
+    q = max(q, 1)
+    width = q * max(1, math.ceil((hi - lo + q) / (q * most)))
+    return np.arange(lo - width / 2.0, hi + width, width)
+
+
 def plot_histogram(trials: Sequence[Optional[int]], path, paper_mean: Optional[float] = None,
                    paper_sd: Optional[float] = None, title: Optional[str] = None) -> Path:
     """Histogram of trials to convergence; censored runs (None or -1) are counted in the legend."""
@@ -328,8 +342,7 @@ def plot_histogram(trials: Sequence[Optional[int]], path, paper_mean: Optional[f
         ax.axvspan(paper_mean - paper_sd, paper_mean + paper_sd, color="#d62728", alpha=0.12,
                    label=f"paper $\\pm$ sd ({paper_sd:g})")
     if vals.size:
-        bins = min(30, max(5, int(math.ceil(math.sqrt(vals.size)) * 2)))
-        ax.hist(vals, bins=bins, color="#7aa6d6", edgecolor="black", lw=0.6,
+        ax.hist(vals, bins=_trial_bins(vals), color="#7aa6d6", edgecolor="black", lw=0.6,
                 label=f"converged: {vals.size} of {n} (censored: {n_cens})")
         ax.axvline(vals.mean(), color="#1f3fbf", lw=1.5, ls="--", label=f"mean {vals.mean():.1f}, sd {vals.std():.1f}")
     else:
