@@ -52,6 +52,7 @@ figure img{max-width:100%;border:1px solid #ddd}figcaption{font-size:.8em;color:
 .note{color:#555;font-size:.88em}.warn{color:#8a1c1c}
 pre{background:#f7f7f7;padding:.6em;overflow-x:auto;font-size:.8em;max-height:30em}
 .scroll{max-height:40em;max-width:100%;overflow:auto}
+table.prov td{white-space:normal;overflow-wrap:anywhere}
 .conds{display:flex;flex-wrap:wrap;gap:0 2.5em}.conds>div{max-width:560px}
 """
 
@@ -350,6 +351,17 @@ def study_report(cfg, res, out, argv: Optional[Sequence[str]] = None, sets: Sequ
 # --------------------------------------------------------------------------------------------
 
 
+_COUNTS = ("n", "converged", "diverged", "min", "max", "trials", "epochs", "seed", "config")
+
+
+def _whole(v):
+    """A count or trial number read back from a float column: an int, None where NaN."""
+    if v is None or isinstance(v, bool):
+        return v
+    f = float(v)
+    return int(f) if math.isfinite(f) and f.is_integer() else (None if not math.isfinite(f) else f)
+
+
 def sweep_report(cfg, res, out, argv: Optional[Sequence[str]] = None, sets: Sequence[str] = ()) -> Path:
     """report.html of an ``experiments.sweep`` run (``res``: a SweepResult)."""
     out = Path(out)
@@ -364,8 +376,8 @@ def sweep_report(cfg, res, out, argv: Optional[Sequence[str]] = None, sets: Sequ
             if c in paper or c in authors]
     table = ('<p class="note">One row per configuration; mean/sd/median over the converged seeds only (a cell '
              "with few converged seeds is biased towards fast seeds). Click a header to sort.</p>"
-             + table_html(cols, [[r[c] for c in cols] for r in t.to_dict(orient="records")], sortable=True,
-                          text_cols=(0,)))
+             + table_html(cols, [[_whole(r[c]) if c in _COUNTS else r[c] for c in cols]
+                                 for r in t.to_dict(orient="records")], sortable=True, text_cols=(0,)))
     if refs:
         table += f'<p class="note">At the config defaults: {esc("; ".join(refs))}</p>'
     ps = res.per_seed
@@ -376,7 +388,7 @@ def sweep_report(cfg, res, out, argv: Optional[Sequence[str]] = None, sets: Sequ
     for L, r in enumerate(ps.to_dict(orient="records")):
         tests = _tests_of(res.history, L, int(res.epochs[L]), cfg.learning.first_epoch)
         wa = np.asarray(res.weights[L, 1], float)
-        rows.append([r[c] for c in pcols] + [
+        rows.append([_whole(r[c]) if c in _COUNTS else r[c] for c in pcols] + [
             (f"{tests[-1][1]}/{n_ph}", tests[-1][1]) if tests else None,
             float(np.abs(wa).max()) if np.isfinite(wa).all() else None])
         classes.append("div" if r.get("diverged") else ("conv" if r.get("converged") else "cens"))
