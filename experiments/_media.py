@@ -82,10 +82,9 @@ def animate_and_video(args, cfg, meta, batch, lane, weights, key, body, physics,
         w, h = args.video_wh
         try:
             frames = render_mujoco(body.xml, qpos, width=w, height=h, every=every,
-                                   distance=3.5 if batch.static.kind == "nimm" else 2.0,
-                                   overlay=lambda i: (f"{tag}, MJX {batch.static.kind.upper()}: t = {i * every * dt:.1f} s\n"
-                                                      f"reached {int(sd[min(i * every, len(sd) - 1)])}/{nph}"
-                                                      f" (targets {', '.join(seq)})"))
+                                   distance=6.0 if batch.static.kind == "nimm" else 2.5,
+                                   overlay=lambda i: (f"{tag}, MJX {batch.static.kind.upper()}: t = {i * dt:.1f} s\n"
+                                                      f"reached {int(sd[i])}/{nph} of {', '.join(seq)}"))
             out = write_frames(frames, args.video, fps=args.video_fps)
         except VideoError as e:
             fail(f"--video: {e}")

@@ -238,7 +238,16 @@ def render_model(xml: str):
             g.material = "lmnav_floor"
     for st in spec.sites:
         st.rgba = [0.85, 0.1, 0.1, 1.0]
-    return spec.compile()
+    sun = spec.worldbody.add_light()  # the arena MJCF has no light: a sun from above
+    sun.type = mujoco.mjtLightType.mjLIGHT_DIRECTIONAL
+    sun.pos, sun.dir = [0.0, 0.0, 50.0], [0.3, 0.2, -1.0]
+    sun.diffuse, sun.ambient, sun.specular = [0.75, 0.75, 0.75], [0.25, 0.25, 0.25], [0.1, 0.1, 0.1]
+    sun.castshadow = True
+    m = spec.compile()
+    m.vis.headlight.diffuse[:] = [0.35, 0.35, 0.35]
+    m.vis.headlight.ambient[:] = [0.15, 0.15, 0.15]
+    m.vis.map.zfar = 200.0  # the landmarks are tens of metres away
+    return m
 
 
 def _yaw_deg(q: np.ndarray) -> float:
@@ -247,7 +256,7 @@ def _yaw_deg(q: np.ndarray) -> float:
 
 
 def render_mujoco(model, qpos: np.ndarray, width: int = 480, height: int = 360, every: int = 1,
-                  track_body: Optional[str] = None, distance: float = 3.5, elevation: float = -25.0,
+                  track_body: Optional[str] = None, distance: float = 6.0, elevation: float = -20.0,
                   follow: bool = True, overlay: Optional[Callable[[int], str]] = None) -> list[np.ndarray]:
     """RGB frames of a MuJoCo model posed at ``qpos[::every]`` (kinematics only: mj_forward).
 
@@ -255,7 +264,7 @@ def render_mujoco(model, qpos: np.ndarray, width: int = 480, height: int = 360, 
     tracks ``track_body`` (default: the body of the first free joint, whose qpos[3:7] give the
     heading) from ``distance`` m at ``elevation`` degrees, behind the robot (``follow``: its
     azimuth follows the heading, low-passed) or from a fixed side. ``overlay(i)`` gives the text
-    drawn on frame i (pillow). Raises :class:`VideoError` where no GL backend exists.
+    drawn on the frame of qpos[i] (pillow). Raises :class:`VideoError` where no GL backend exists.
     """
     setup_gl()
     try:
@@ -301,11 +310,12 @@ def render_mujoco(model, qpos: np.ndarray, width: int = 480, height: int = 360, 
 
 
 def _text(img: np.ndarray, text: str) -> np.ndarray:
-    from PIL import Image, ImageDraw
+    from PIL import Image, ImageDraw, ImageFont
 
     im = Image.fromarray(img)
     dr = ImageDraw.Draw(im)
-    x0, y0, x1, y1 = dr.multiline_textbbox((6, 6), text)
+    font = ImageFont.load_default(size=max(10, img.shape[0] // 28))
+    x0, y0, x1, y1 = dr.multiline_textbbox((6, 6), text, font=font)
     dr.rectangle((x0 - 3, y0 - 3, x1 + 3, y1 + 3), fill=(255, 255, 255))
-    dr.multiline_text((6, 6), text, fill=(0, 0, 0))
+    dr.multiline_text((6, 6), text, fill=(0, 0, 0), font=font)
     return np.asarray(im)
