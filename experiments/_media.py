@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-
 from experiments._cli import fail
 
 _VIDEO_SUFFIXES = (".gif", ".mp4")

@@ -30,7 +30,7 @@ def test_table_escapes_every_cell_and_header():
     assert not p.images and not p.links and p.h2 == [EVIL]
 
 
-def parse_report_text(text, tmp=None):
+def parse_report_text(text):
     import tempfile
     from pathlib import Path
 
