@@ -83,7 +83,6 @@ def trace(cfg, lane: int, seed: int, n_trials: int, chunk: int):
 
 def summarise(cfg, st, recs):
     """One row per (trial, phase) and the test trials' end phases."""
-    import jax.numpy as jnp  # noqa: F401  (jax is already loaded)
 
     lm = np.asarray(st.lm_xy)[list(st.seq)]
     rows, tests = [], []
