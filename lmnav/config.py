@@ -9,7 +9,8 @@ Numbers follow ``shared/spec/original-system.md`` (the authors' code). Units: me
 radians unless a field says otherwise; NIMM distances are the original quadratic sensor units
 (m^2/1000), AMOS distances are 0.1 * metres.
 
-:func:`load_config` accepts a name (``exp1`` -> ``configs/exp1.yaml``) or a path, plus
+:func:`load_config` accepts a name (``exp1`` -> ``lmnav/configs/exp1.yaml``, shipped inside the
+package; a checkout's top-level ``configs/`` is a link to that folder) or a path, plus
 ``key=value`` overrides (``exploration.zeta=0.3``).
 """
 
@@ -36,8 +37,9 @@ __all__ = [
     "CONFIG_DIR",
 ]
 
-CONFIG_DIR = Path(__file__).resolve().parent.parent / "configs"
-_PACKAGED_CONFIGS = Path(__file__).resolve().parent / "configs"
+# the one place that decides where named configs live: inside the package, so that an installed
+# lmnav (pip install ., not editable) finds them as a checkout does
+CONFIG_DIR = Path(__file__).resolve().parent / "configs"
 
 
 class ConfigError(ValueError):
@@ -520,10 +522,9 @@ def resolve_config_path(name_or_path: str | os.PathLike) -> Path:
         if not p.is_file():
             raise ConfigError(f"config: no such file {str(p)!r}")
         return p
-    for d in (CONFIG_DIR, _PACKAGED_CONFIGS):
-        cand = d / f"{name_or_path}.yaml"
-        if cand.is_file():
-            return cand
+    cand = CONFIG_DIR / f"{name_or_path}.yaml"
+    if cand.is_file():
+        return cand
     known = sorted(q.stem for q in CONFIG_DIR.glob("*.yaml")) if CONFIG_DIR.is_dir() else []
     raise ConfigError(f"config: unknown experiment {str(name_or_path)!r} (known: {', '.join(known)}; or give a .yaml path)")
 
