@@ -29,11 +29,11 @@ import numpy as np
 from flax import struct
 
 from lmnav import rbf
-from lmnav import task as task_mod
 from lmnav.envs import sensors as sensors_mod
-from lmnav.envs.kinematic import KinematicBody
+from lmnav.envs.nav import NavEnv, build_input
+from lmnav.envs.physics import make_body
 from lmnav.learner import actor, critic, exploration, ico as ico_mod, policy
-from lmnav.params import Params, Static, landmark_arrays
+from lmnav.params import Params, Static
 
 F32 = jnp.float32
 I32 = jnp.int32
@@ -111,30 +111,10 @@ class LoopState:
     hist: History
 
 
-def make_body(static: Static) -> KinematicBody:
-    return KinematicBody(static.obstacles, static.rays, static.start, static.dt, static.body_radius,
-                         static.collision, static.contact_turn, static.speed_lag)
-
-
 def _optimizers(static: Static):
     name_c, m_c, b1_c, b2_c, eps_c = static.critic_opt
     name_a, m_a, b1_a, b2_a, eps_a = static.actor_opt
     return (actor.make_optimizer(name_c, m_c, b1_c, b2_c, eps_c), actor.make_optimizer(name_a, m_a, b1_a, b2_a, eps_a))
-
-
-def build_input(static: Static, obs: sensors_mod.Observation, sd):
-    """x_t: one entry per configured input (bearing / distance / distance_filtered / subgoal)."""
-    vals = []
-    for signal, li in static.inputs:
-        if signal == "subgoal":
-            vals.append(sd.astype(F32))
-        elif signal == "bearing":
-            vals.append(obs.theta[li])
-        elif signal == "distance":
-            vals.append(obs.d[li])
-        else:
-            vals.append(obs.d_f[li])
-    return jnp.stack(vals)
 
 
 def init_state(static: Static, body, key, params: Params, record_weights: bool = False) -> LoopState:
@@ -204,12 +184,11 @@ class _Kernel:
 
     def __init__(self, static: Static, body):
         self.static, self.body = static, body
+        self.env = NavEnv(static, body)  # sense / judge / move: the environment's half of a step
         self.tx_c, self.tx_a = _optimizers(static)
         self.seq = jnp.asarray(np.array(static.seq), I32)
-        self.lm_xy, self.lm_dz = landmark_arrays(static)
-        self.ranges = jnp.asarray(static.rays.ranges, F32)
         self.reset_mask = jnp.asarray(static.bearing_reset)
-        self.n_noise = 2 * static.n_landmarks + len(static.rays.ranges)
+        self.n_noise = self.env.n_noise
         self.windowed = _windowed(static)
         self.plain_sgd = all(o[0] == "sgd" for o in (static.critic_opt, static.actor_opt))
 
@@ -289,30 +268,22 @@ class _Kernel:
         return new.replace(hist=hist)
 
     def control(self, s: LoopState, p: Params):
-        st, body, ag, tk = self.static, self.body, s.agent, s.task
+        st, body, env, ag, tk = self.static, self.body, self.env, s.agent, s.task
         nph, seq = st.n_phases, self.seq
         act = ~is_done(st, s)
         key, k = jax.random.split(s.key)
         rnd = jax.random.uniform(k, (self.n_noise + 24,), F32)
         g = rbf.lane_sum(rnd[self.n_noise:self.n_noise + 12]) - 6.0
         g_seed = rbf.lane_sum(rnd[self.n_noise + 12:]) - 6.0
-        # 1. sense ---------------------------------------------------------------------------
-        raw = sensors_mod.landmark_channels(body.pose(s.body), self.lm_xy, self.lm_dz, st.kind)
-        ray_vals = jnp.maximum(0.0, (self.ranges - body.ray_lengths(s.body)) / self.ranges)
-        sens, obs = sensors_mod.update(s.sensors, raw, ray_vals, 2.0 * rnd[:self.n_noise] - 1.0,
-                                       st.rays.groups, p, st.kind)
+        # 1. sense (the environment: lmnav.envs.nav) ------------------------------------------
+        sens, obs = env.sense(s.sensors, s.body, 2.0 * rnd[:self.n_noise] - 1.0, p)
         # 2. input ----------------------------------------------------------------------------
-        sd = tk.sd
-        x = build_input(st, obs, sd)
-        phase_steps = tk.phase_steps + 1
+        x = build_input(st, obs, tk.sd)
         stepnumber = tk.stepnumber
-        # 3. failure --------------------------------------------------------------------------
-        d_seq = obs.d[seq]
-        failure = task_mod.failure(st, p, d_seq, obs.rays, tk.final, phase_steps, stepnumber + 1)
-        # 5. reward ---------------------------------------------------------------------------
-        rw = task_mod.reward_step(st, p, d_seq, obs.rays, sd, tk.counter, tk.final, tk.above)
+        # 3. failure and 5. reward (the environment) -------------------------------------------
+        j = env.judge(p, obs, tk.sd, tk.counter, tk.final, tk.above, tk.phase_steps, stepnumber)
+        failure, rw, phase_steps, d_seq = j.failure, j.reward, j.phase_steps, j.d_seq
         r, advance, above, sd, counter, final = rw.r, rw.advance, rw.above, rw.sd, rw.counter, rw.final
-        phase_steps = jnp.where(advance, 0, phase_steps)
         phi_expl = jnp.where(advance, p.s0 * g_seed, ag.phi_expl)
         ph = jnp.minimum(sd, nph - 1)
         # 6. ICO ------------------------------------------------------------------------------
@@ -379,8 +350,8 @@ class _Kernel:
             cand=jnp.where(learn & ~ag.cand_set, ag.x_prev, ag.cand), cand_set=ag.cand_set | learn,
             x_prev=x, phi_prev=phi, idx_prev=ag.idx_prev if idx is None else idx, v_prev=v_t, e_prev=u - a_t, u_prev=u, r_prev=r, phi_expl=phi_expl,
             vmax=ag.vmax.at[ph].set(vmx), vmin=ag.vmin.at[ph].set(vmn), ico=ico_state, theta_prev=obs.theta)
-        # 11. move, or teleport on failure ------------------------------------------------------
-        new_body = _tree_where(failure, body.reset(s.body), body.step(s.body, motor_u, motor_go, p))
+        # 11. move, or teleport on failure (the environment) -------------------------------------
+        new_body = env.move(s.body, motor_u, motor_go, p, teleport=failure)
         task = tk.replace(
             sd=sd, counter=counter, phase_steps=phase_steps, stepnumber=stepnumber + 1, final=final,
             above=above, reset_pending=failure, motor_u=motor_u, motor_go=motor_go, diverged=diverged,

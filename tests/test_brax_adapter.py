@@ -124,3 +124,60 @@ def test_learner_step_on_mjx_body():
     # from (5, -21) once the motors started at step 12 (~0.2 m in 0.29 s from standstill)
     assert np.all(np.asarray(y) > -21.0 + 0.15), y
     assert np.all(np.abs(np.asarray(x) - 5.0) < 0.01) and np.all(np.abs(np.asarray(psi) - math.pi / 2) < 0.01)
+
+
+def test_eval_wrapper_keeps_metrics_and_counts_episodes():
+    """brax's EvalWrapper (what brax PPO evaluates with) over the training stack: the metrics it
+    adds survive our step, and its per-episode sums equal the rewards summed by hand."""
+    from brax.envs.wrappers.training import EvalWrapper
+
+    env = BraxNavEnv(_config(landmarks=[(5, -18), (5, -15), (5, -12)]))
+    wrapped = EvalWrapper(AutoResetWrapper(VmapWrapper(EpisodeWrapper(env, episode_length=1000, action_repeat=1),
+                                                       batch_size=2)))
+    s0 = jax.jit(wrapped.reset)(jax.random.PRNGKey(0))
+    assert "reward" in s0.metrics and "eval_metrics" in s0.info
+
+    def f(s, _):
+        s = wrapped.step(s, jnp.zeros((2, 1), jnp.float32))
+        return s, (s.reward, s.done)
+
+    s, (rew, done) = jax.jit(lambda s: jax.lax.scan(f, s, None, length=700))(s0)
+    rew, done, em = np.asarray(rew), np.asarray(done), s.info["eval_metrics"]
+    # both robots drive north through the three landmarks: one episode each, ended after the final goal
+    end = np.argmax(done > 0, axis=0)
+    assert np.all(done[end, [0, 1]] == 1.0) and np.all(np.asarray(em.active_episodes) == 0.0)
+    for i in range(2):
+        assert float(em.episode_metrics["reward"][i]) == rew[: end[i] + 1, i].sum() == 3 * 71
+        assert float(em.episode_metrics["rewarded"][i]) == 3 * 71
+    np.testing.assert_array_equal(np.asarray(em.episode_steps), end + 1)
+
+
+def test_params_in_state_vmap_over_hyperparameters():
+    """reset(rng, params) puts the EnvParams into the state; a vmapped batch of reward radii gives
+    each lane its own reward count without a recompilation per value."""
+    env = BraxNavEnv(_config(landmarks=[(5, -18), (5, -15), (5, -12)]))
+    # S1 is 3 m north of the start: d = 0.001 h sqrt(h^2 + 3.2^2) = 0.0132 there, 0.012 at h = 2.8 m
+    radii = jnp.array([0.015, 0.012, 0.005], jnp.float32)
+    pb = jax.vmap(lambda r: env.params.replace(reward_radius=r))(radii)
+    keys = jax.random.split(jax.random.PRNGKey(0), 3)
+
+    def run(k, p):
+        def f(s, _):
+            s = env.step(s, jnp.zeros((1,), jnp.float32))
+            return s, s.reward
+        return jax.lax.scan(f, env.reset(k, p), None, length=60)[1].sum()
+
+    got = np.asarray(jax.jit(jax.vmap(run))(keys, pb))
+    assert got[0] == 60 and 0 < got[1] < 60 and got[2] == 0, got
+    one = jax.jit(run)(keys[1], env.params.replace(reward_radius=radii[1]))
+    assert float(one) == got[1]
+    s = env.reset(jax.random.PRNGKey(0), env.params.replace(reward_radius=jnp.float32(1.0)))
+    assert float(env.step(s, jnp.zeros((1,))).info["env_params"].reward_radius) == 1.0
+
+
+def test_wrong_action_shape_is_refused():
+    env = BraxNavEnv("exp1")
+    s = env.reset(jax.random.PRNGKey(0))
+    for bad in (jnp.zeros((2,)), jnp.zeros((1, 1)), jnp.zeros(())):
+        with pytest.raises(ValueError, match=r"action: expected shape \(1,\)"):
+            env.step(s, bad)

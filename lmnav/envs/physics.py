@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from lmnav.config import ConfigError
+from lmnav.envs.kinematic import KinematicBody
 from lmnav.params import Static
 
 BACKENDS = ("kinematic", "mjx")
@@ -11,9 +12,8 @@ BACKENDS = ("kinematic", "mjx")
 def make_body(static: Static, physics: str = "kinematic"):
     """A Body (see lmnav.envs.base) for the robot kind of ``static``."""
     if physics == "kinematic":
-        from lmnav.loop import make_body as kin
-
-        return kin(static)
+        return KinematicBody(static.obstacles, static.rays, static.start, static.dt, static.body_radius,
+                             static.collision, static.contact_turn, static.speed_lag)
     if physics != "mjx":
         raise ConfigError(f"--physics: unknown backend {physics!r} (have: {', '.join(BACKENDS)})")
     try:
