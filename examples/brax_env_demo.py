@@ -20,12 +20,13 @@ import numpy as np
 from brax.envs.wrappers.training import EpisodeWrapper, VmapWrapper
 
 from lmnav.envs.brax_adapter import BraxNavEnv
+from lmnav.envs.physics import BACKENDS, DEFAULT
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--config", default="exp1")
-    ap.add_argument("--backend", default="kinematic", choices=("kinematic", "mjx"))
+    ap.add_argument("--backend", default=DEFAULT, choices=BACKENDS)
     ap.add_argument("--batch", type=int, default=8)
     ap.add_argument("--steps", type=int, default=100)
     ap.add_argument("--seed", type=int, default=0)

@@ -348,6 +348,8 @@ def print_table(out: dict):
 
 
 def main(argv=None) -> int:
+    from lmnav.envs.physics import BACKENDS, DEFAULT
+
     ap = argparse.ArgumentParser(prog="python -m experiments.bench", description=__doc__.split("\n\n")[0])
     ap.add_argument("experiment", nargs="?", default="exp1", help="config name or path (default exp1)")
     ap.add_argument("--lanes", default="1,60,512,4096", help="comma-separated lane counts")
@@ -364,7 +366,7 @@ def main(argv=None) -> int:
     ap.add_argument("--skip-loop", action="store_true", help="leave out baseline (a)")
     ap.add_argument("--skip-numpy", action="store_true", help="leave out baseline (b)")
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="config override (repeatable)")
-    ap.add_argument("--physics", default="kinematic", choices=("kinematic", "mjx"), help="physics backend")
+    ap.add_argument("--physics", default=DEFAULT, choices=BACKENDS, help="physics backend")
     ap.add_argument("--mjx-breakdown", type=int, default=None, metavar="LANES",
                     help="with --physics mjx: time the physics step's parts and solver variants at LANES lanes")
     ap.add_argument("--json", default=None, metavar="OUT", help="write the results as JSON")

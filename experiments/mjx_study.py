@@ -38,9 +38,11 @@ def summarize(res, budget_s: float) -> dict:
 
 
 def main(argv=None) -> int:
+    from lmnav.envs.physics import BACKENDS
+
     ap = argparse.ArgumentParser(prog="python -m experiments.mjx_study", description=__doc__.split("\n\n")[0])
     ap.add_argument("experiment", help="exp1, exp2, exp3 or a YAML task file")
-    ap.add_argument("--physics", default="mjx", choices=("kinematic", "mjx"))
+    ap.add_argument("--physics", default="mjx", choices=BACKENDS)
     ap.add_argument("--seeds", type=int, default=16)
     ap.add_argument("--condition", default=None, help="condition to run (default: the first)")
     ap.add_argument("--epoch-cap", type=int, default=41, help="trials per seed at most")

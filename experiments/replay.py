@@ -117,15 +117,13 @@ def _main(args) -> int:
     if weights.shape != (2, batch.static.grid.size):
         fail(f"--checkpoint {args.checkpoint}: weights of shape {weights.shape} do not fit the config's "
              f"{batch.static.grid.size} RBF units")
-    body = None
-    physics = meta.get("physics", "kinematic")
-    if physics != "kinematic":
-        try:
-            from lmnav.envs.physics import make_body
+    from lmnav.envs.physics import DEFAULT, body_unless_default
 
-            body = make_body(batch.static, physics)
-        except ImportError as e:
-            fail(f"the policies were learned with --physics {physics}, not available here ({e})")
+    physics = meta.get("physics", DEFAULT)
+    try:
+        body = body_unless_default(batch.static, physics)
+    except ConfigError as e:
+        fail(f"the policies were learned with --physics {physics}, not available here ({e})")
     p = jax.tree_util.tree_map(lambda a: a[lane], batch.params)
     key = jax.random.PRNGKey(ROLLOUT_KEY if args.key is None else args.key)
     roll = greedy_rollout(batch.static, weights, np.asarray(meta["centre0"][lane], np.float32), p, key,

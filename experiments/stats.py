@@ -36,6 +36,8 @@ EXIT_STOPPED = 3
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from lmnav.envs.physics import BACKENDS, DEFAULT
+
     ap = argparse.ArgumentParser(prog="python -m experiments.stats", description=__doc__.split("\n\n")[0],
                                  formatter_class=argparse.RawDescriptionHelpFormatter,
                                  epilog="\n\n".join(__doc__.split("\n\n")[2:]))
@@ -45,7 +47,7 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--out", type=Path, default=None, help="directory for stats.json, trials.csv, policies, figures")
     ap.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE",
                     help="override a config value, e.g. --set exploration.zeta=0.3 (repeatable)")
-    ap.add_argument("--physics", choices=("kinematic", "mjx"), default="kinematic")
+    ap.add_argument("--physics", choices=BACKENDS, default=DEFAULT)
     ap.add_argument("--condition", action="append", default=None, help="run only this condition (repeatable)")
     ap.add_argument("--chunk-steps", type=int, default=100_000, help="control steps per jitted chunk (default 100000)")
     ap.add_argument("--checkpoint-dir", type=Path, default=None, help="save the batched state after every chunk")
@@ -112,14 +114,9 @@ def _main(args, argv) -> int:
 
     cfg = load_config(args.experiment, parse_sets(args.sets))
     batch = prepare(cfg, args.seeds, args.seed, args.condition)  # validates conditions before any work
-    body = None
-    if args.physics != "kinematic":
-        try:
-            from lmnav.envs.physics import make_body
+    from lmnav.envs.physics import body_unless_default
 
-            body = make_body(batch.static, args.physics)
-        except ImportError as e:
-            fail(f"--physics {args.physics}: not available ({e}); install the extra: pip install -e '.[mjx]'")
+    body = body_unless_default(batch.static, args.physics)  # a ConfigError names a missing MJX install
 
     prog = Progress(cfg.learning.epoch_cap, quiet=args.quiet, every_s=args.progress_every, label=cfg.name)
     log = (lambda m: None) if args.quiet else stderr_log

@@ -216,10 +216,9 @@ def run_study(cfg: Config, seeds: Optional[int] = None, seed: int = 0, physics: 
     """
     if batch is None:
         batch = prepare(cfg, seeds, seed, conditions, first_seed)
-    if body is None and physics != "kinematic":
-        from lmnav.envs.physics import make_body
+    from lmnav.envs.physics import body_unless_default
 
-        body = make_body(batch.static, physics)
+    body = body_unless_default(batch.static, physics, body)
     runner = Runner(batch.static, body, record_weights)
     B = int(batch.keys.shape[0])
     t0 = time.perf_counter()

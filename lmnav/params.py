@@ -14,6 +14,7 @@ from flax import struct
 
 from lmnav.config import Config
 from lmnav.envs import geometry
+from lmnav.envs.nav import EnvParams
 from lmnav.envs.robots import RayLayout, ray_layout
 from lmnav.rbf import Grid, make_grid
 
@@ -21,7 +22,10 @@ INF = float("inf")
 
 
 @struct.dataclass
-class Params:
+class Params(EnvParams):
+    """The traced numbers of a task: the environment's (robot, sensors, reward, trial end; the
+    fields of :class:`lmnav.envs.nav.EnvParams`) and the learner's below."""
+
     gamma: jnp.ndarray
     critic_lr: jnp.ndarray
     actor_lr: jnp.ndarray
@@ -42,24 +46,9 @@ class Params:
     theta_min: jnp.ndarray
     w0: jnp.ndarray
     ico_clip: jnp.ndarray
-    reward_radius: jnp.ndarray
-    failure_threshold: jnp.ndarray
-    punish_threshold: jnp.ndarray
-    failure_exempt_radius: jnp.ndarray
     final_clip: jnp.ndarray
     explore_only_clip: jnp.ndarray
     explore_add_clip: jnp.ndarray
-    speed: jnp.ndarray
-    turn_rate: jnp.ndarray
-    speed_drop: jnp.ndarray
-    speed_lag: jnp.ndarray
-    contact_turn_rate: jnp.ndarray
-    noise: jnp.ndarray
-    noise_coef: jnp.ndarray
-    bearing_filter: jnp.ndarray
-    ray_filter: jnp.ndarray
-    component_filter: jnp.ndarray
-    distance_filter: jnp.ndarray
 
 
 def _opt(v, default):

@@ -253,10 +253,9 @@ def run_with_checkpoints(cfg: Config, seeds=None, seed=0, physics="kinematic", c
     if keep is not None and int(keep) < 1:
         raise ValueError(f"keep must be >= 1, got {keep}")
     batch = experiment.prepare(cfg, seeds, seed, conditions)
-    if body is None and physics != "kinematic":
-        from lmnav.envs.physics import make_body
+    from lmnav.envs.physics import body_unless_default
 
-        body = make_body(batch.static, physics)
+    body = body_unless_default(batch.static, physics, body)
     ident = study_identity(cfg, seeds, seed, physics, batch.condition_names)
     fp = ckpt.config_fingerprint(ident)
     state, start_chunk, offset, resumed_from, widths = None, 0, 0.0, None, []
@@ -573,10 +572,9 @@ def trace_lane(cfg: Config, res: StudyResult, lane: int, body=None):
     """
     batch = experiment.prepare(cfg, len(res.lanes_of(res.condition_names[0])), res.extra.get("seed", 0),
                                res.condition_names)
-    if body is None and res.physics != "kinematic":
-        from lmnav.envs.physics import make_body
+    from lmnav.envs.physics import body_unless_default
 
-        body = make_body(batch.static, res.physics)
+    body = body_unless_default(batch.static, res.physics, body)
     static = batch.static
     widths, chunk_steps = res.extra.get("widths"), res.extra.get("chunk_steps")
     if not widths or not chunk_steps:

@@ -58,8 +58,8 @@ F32, I32 = jnp.float32, jnp.int32
 
 @struct.dataclass
 class EnvParams:
-    """The environment's traced parameters (float32 scalars; vmappable). Field names are those of
-    :class:`lmnav.params.Params`, so a learner's ``Params`` can be passed wherever these are read."""
+    """The environment's traced parameters (float32 scalars; vmappable). The learner's
+    :class:`lmnav.params.Params` extends this class, so it can be passed wherever these are read."""
 
     # robot (kinematic body; the MJX bodies read none of them)
     speed: jnp.ndarray
