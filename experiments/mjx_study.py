@@ -38,11 +38,13 @@ def summarize(res, budget_s: float) -> dict:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from lmnav.envs.physics import BACKENDS
+
     ap = argparse.ArgumentParser(prog="python -m experiments.mjx_study", description=__doc__.split("\n\n")[0],
                                  formatter_class=argparse.RawDescriptionHelpFormatter,
                                  epilog="\n\n".join(__doc__.split("\n\n")[1:]))
     ap.add_argument("experiment", help="exp1, exp2, exp3 or a YAML task file")
-    ap.add_argument("--physics", default="mjx", choices=("kinematic", "mjx"),
+    ap.add_argument("--physics", default="mjx", choices=BACKENDS,
                     help="robot model: mjx (MuJoCo MJX rigid body, needs the [mjx] extra; default) or kinematic")
     ap.add_argument("--seeds", type=int, default=16, help="seeds (lanes) of the one batched call (default 16)")
     ap.add_argument("--condition", default=None, help="condition to run (default: the first)")

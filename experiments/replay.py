@@ -47,7 +47,9 @@ def build_parser() -> argparse.ArgumentParser:
                     help="PRNG seed of the sensor/motor noise (default: the one of the stats figures)")
     ap.add_argument("--animate", type=Path, default=None, metavar="PATH.gif",
                     help="write the learning of this seed (greedy path at every test trial) as a GIF")
-    ap.add_argument("--physics", choices=("kinematic", "mjx"), default=None,
+    from lmnav.envs.physics import BACKENDS
+
+    ap.add_argument("--physics", choices=BACKENDS, default=None,
                     help="body of the greedy trial (default: the one the policies were learned with)")
     ap.add_argument("--video", type=Path, default=None, metavar="PATH",
                     help="with --physics mjx: render the greedy trial (.gif, or .mp4 with ffmpeg)")
@@ -193,15 +195,13 @@ def _main(args) -> int:
     if weights.shape != (2, batch.static.grid.size):
         fail(f"--checkpoint {args.checkpoint}: weights of shape {weights.shape} do not fit the config's "
              f"{batch.static.grid.size} RBF units")
-    body = None
-    physics = args.physics or meta.get("physics", "kinematic")
-    if physics != "kinematic":
-        try:
-            from lmnav.envs.physics import make_body
+    from lmnav.envs.physics import DEFAULT, body_unless_default
 
-            body = make_body(batch.static, physics)
-        except ImportError as e:
-            fail(f"the policies were learned with --physics {physics}, not available here ({e})")
+    physics = args.physics or meta.get("physics", DEFAULT)
+    try:
+        body = body_unless_default(batch.static, physics)
+    except ConfigError as e:
+        fail(f"the policies were learned with --physics {physics}, not available here ({e})")
     p = jax.tree_util.tree_map(lambda a: a[lane], batch.params)
     key = jax.random.PRNGKey(ROLLOUT_KEY if args.key is None else args.key)
     try:

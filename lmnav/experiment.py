@@ -309,10 +309,9 @@ def run_study(cfg: Config, seeds: Optional[int] = None, seed: int = 0, physics: 
     """
     if batch is None:
         batch = prepare(cfg, seeds, seed, conditions, first_seed)
-    if body is None and physics != "kinematic":
-        from lmnav.envs.physics import make_body
+    from lmnav.envs.physics import body_unless_default
 
-        body = make_body(batch.static, physics)
+    body = body_unless_default(batch.static, physics, body)
     B = int(batch.keys.shape[0])
     if body is not None and state is None:  # a physics body enlarges the state: check with it
         check_lanes(B, batch.static, jax.tree_util.tree_map(lambda a: a[0], batch.params), "--seeds", body=body)
