@@ -33,7 +33,7 @@ import numpy as np
 
 from lmnav.config import load_config
 from lmnav.envs.geometry import Obstacles
-from lmnav.envs.mjx_amos import make_mjx_amos_body
+from lmnav.envs.mjx_amos import geometry_with, make_mjx_amos_body
 from lmnav.params import static_from_config
 
 TARGET_SPEED = 0.041  # m/s at u = 0
@@ -77,10 +77,10 @@ def measure(poses: np.ndarray, dt: float, settle_steps: int):
     return float(speed), float(yaw)
 
 
-def bench(config: str = "exp3", lanes=(1, 4, 16), n_steps: int = 100):
+def bench(config: str = "exp3", lanes=(1, 4, 16), n_steps: int = 100, geom=None):
     """ms per control step (10 substeps) in the full arena, per lane count."""
     st = static_from_config(load_config(config))
-    body = make_mjx_amos_body(st)
+    body = make_mjx_amos_body(st, *(() if geom is None else (geom,)))
     out = {}
     for n in lanes:
         def roll(u):
@@ -101,11 +101,19 @@ def main(argv=None) -> int:
     ap.add_argument("--seconds", type=float, default=40.0)
     ap.add_argument("--settle", type=float, default=10.0)
     ap.add_argument("--bench", action="store_true")
+    ap.add_argument("--geometry", action="append", default=[], metavar="KEY=VALUE",
+                    help="override an AmosGeometry field, e.g. --geometry walls=box (repeatable)")
+    ap.add_argument("--json", default=None, metavar="OUT", help="write the figures as JSON")
     a = ap.parse_args(argv)
 
+    try:
+        geom = geometry_with(a.geometry)
+    except ValueError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
     st = calibration_static(a.config)
-    body = make_mjx_amos_body(st)
-    dt = body.control_interval * body.geom.physics_dt
+    body = make_mjx_amos_body(st, geom)
+    dt = body.control_interval * float(body.mj_model.opt.timestep)
     n = int(round(a.seconds / dt))
     settle = int(round(a.settle / dt))
     t0 = time.perf_counter()
@@ -147,9 +155,18 @@ def main(argv=None) -> int:
 
     if a.bench:
         print()
-        for lanes, ms in bench(a.config).items():
+        for lanes, ms in bench(a.config, geom=geom).items():
             print(f"cost: {lanes:3d} lanes: {ms:7.2f} ms per control step (10 substeps), {ms / lanes:.2f} ms per lane")
     print("\nCALIBRATION", "OK" if ok else "FAILED")
+    if a.json:
+        import json
+
+        from lmnav.io.results import atomic_write_text
+
+        rec = dict(geometry=dataclasses.asdict(geom), seconds=a.seconds, settle=a.settle,
+                   lanes={f"{u:+.1f}": dict(speed=res[u][0], yaw=res[u][1]) for u in US},
+                   speed_u0=v0, yaw_per_u=yaw_per_u, speed_drop=drop, yaw_drift_u0=drift, ok=bool(ok))
+        atomic_write_text(a.json, json.dumps(rec, indent=1) + "\n")
     return 0 if ok else 1
 
 

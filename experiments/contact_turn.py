@@ -33,11 +33,14 @@ def build_parser():
     ap.add_argument("--headings", default=",".join(map(str, HEADINGS)), help="start headings (deg, CCW from +x)")
     ap.add_argument("--steps", type=int, default=None, help="control steps per run (default: AMOS 600, NIMM 200)")
     ap.add_argument("--json", type=Path, default=None)
+    ap.add_argument("--geometry", action="append", default=[], metavar="KEY=VALUE",
+                    help="exp3: override an AmosGeometry field of the MJX hexapod (repeatable)")
     return ap
 
 
-def trajectory(cfg, physics: str, steps: int):
-    """(steps, 3) array of (x, y, psi) from the config's start pose, u = 0, motors on."""
+def trajectory(cfg, physics: str, steps: int, geometry=()):
+    """(steps, 3) array of (x, y, psi) from the config's start pose, u = 0, motors on
+    (``geometry``: AmosGeometry KEY=VALUE overrides for the MJX AMOS body)."""
     import jax
     import jax.numpy as jnp
     import numpy as np
@@ -47,7 +50,13 @@ def trajectory(cfg, physics: str, steps: int):
     from lmnav.params import params_from_config
 
     b = experiment.prepare(cfg, seeds=1)
-    body, p = phys.make_body(b.static, physics), params_from_config(cfg)
+    if geometry and physics == "mjx" and b.static.kind == "amos":
+        from lmnav.envs.mjx_amos import geometry_with, make_mjx_amos_body
+
+        body = make_mjx_amos_body(b.static, geometry_with(geometry))
+    else:
+        body = phys.make_body(b.static, physics)
+    p = params_from_config(cfg)
 
     def run(s0):
         def f(s, _):
@@ -119,12 +128,21 @@ def _main(args) -> int:
         fail(f"--headings {args.headings!r}: expected comma-separated degrees")
     if not headings or any(not 90.0 < h < 270.0 for h in headings):
         fail("--headings: each must point into the west wall (90 < heading < 270 deg)")
+    if args.geometry:
+        from lmnav.envs.mjx_amos import geometry_with
+
+        if kind != "amos":
+            fail("--geometry: only for the AMOS hexapod (exp3)")
+        try:
+            geometry_with(args.geometry)
+        except ValueError as e:
+            fail(str(e))
     x_wall = base.arena.x_range[0]
     dt = base.robot.dt
     cfgs, runs = [], {}
     for h in headings:
         cfg = apply_overrides(base, [f"robot.start=[{x_wall + off}, {y0}, {h}]"])
-        tr = trajectory(cfg, "mjx", steps)
+        tr = trajectory(cfg, "mjx", steps, tuple(args.geometry))
         cfgs.append(cfg)
         runs[h] = tr
         near = [i for i in range(steps) if tr[i, 2] > math.pi - math.radians(5)]
@@ -134,7 +152,8 @@ def _main(args) -> int:
     c, rms = fit_rate(cfgs, [runs[h][:, 2] for h in headings], steps)
     print(f"\nfitted contact turn rate c = {c:.3f} rad/s (heading rms {rms:.1f} deg over {len(headings)} runs, "
           f"dt {dt} s)")
-    out = {"experiment": args.experiment, "robot": kind, "contact_turn_rate": c, "rms_deg": rms, "runs": {}}
+    out = {"experiment": args.experiment, "robot": kind, "geometry": list(args.geometry), "contact_turn_rate": c,
+           "rms_deg": rms, "runs": {}}
     every = max(steps // 8, 1)
     print(f"\nheading (deg) / y (m) every {every} steps: MJX, kinematic slide, kinematic slide + contact turn c")
     for h, tr in runs.items():

@@ -2,6 +2,7 @@
 
     python -m experiments.mjx_study exp3 [--physics mjx] [--seeds 16] [--epoch-cap 41]
                                     [--budget-s 220] [--chunk-steps 500] [--json OUT]
+                                    [--checkpoint-dir DIR [--resume]]
 
 Runs every seed of the experiment (first condition by default) in one batched call, advanced in
 chunks of --chunk-steps control steps, and stops after the first chunk that ends past
@@ -9,6 +10,8 @@ chunks of --chunk-steps control steps, and stops after the first chunk that ends
 JSON: the per-control-step cost, each seed's trials run, its test-trial progress (phases
 reached greedily in each test trial) and w1, and the converged count. A full 60-seed study is
 bounded by its slowest seed's sequential control steps; use the per-step cost to project it.
+With --checkpoint-dir the batched state is saved after every chunk, and --resume continues a
+stopped study (another budget) from the newest checkpoint.
 """
 
 from __future__ import annotations
@@ -47,6 +50,11 @@ def main(argv=None) -> int:
     ap.add_argument("--budget-s", type=float, default=220.0, help="wall-clock budget, compile included")
     ap.add_argument("--chunk-steps", type=int, default=500)
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
+    ap.add_argument("--geometry", action="append", default=[], metavar="KEY=VALUE",
+                    help="exp3 --physics mjx: override an AmosGeometry field of the hexapod (repeatable)")
+    ap.add_argument("--checkpoint-dir", default=None, metavar="DIR",
+                    help="save the batched state after every chunk (resumable with --resume)")
+    ap.add_argument("--resume", action="store_true", help="continue from the newest checkpoint in --checkpoint-dir")
     ap.add_argument("--json", default=None, metavar="OUT")
     args = ap.parse_args(argv)
 
@@ -63,16 +71,46 @@ def main(argv=None) -> int:
         cond = args.condition or names[0]
         if cond not in names:
             fail(f"--condition {cond!r}: not one of {names}")
+        body = None
+        if args.geometry:
+            if args.physics != "mjx" or cfg.robot.kind != "amos":
+                fail("--geometry: only for the MJX AMOS hexapod (exp3 --physics mjx)")
+            from lmnav.envs.mjx_amos import geometry_with, make_mjx_amos_body
+
+            try:
+                geom = geometry_with(args.geometry)
+            except ValueError as e:
+                fail(str(e))
+            body = make_mjx_amos_body(experiment.prepare(cfg, args.seeds, 0, [cond]).static, geom)
         t0 = time.perf_counter()
 
         def progress(sm):
             print(f"  {sm['steps']:,} steps, trials {sm['trials_min']}-{sm['trials_max']}, "
                   f"converged {sm['converged']}/{sm['total']}, {sm['elapsed_s']:.0f} s", file=sys.stderr, flush=True)
 
-        res = experiment.run_study(cfg, seeds=args.seeds, physics=args.physics, chunk_steps=args.chunk_steps,
-                                   conditions=[cond], progress=progress,
-                                   on_chunk=lambda state: time.perf_counter() - t0 > args.budget_s)
+        if args.resume and args.checkpoint_dir is None:
+            fail("--resume needs --checkpoint-dir")
+        if args.checkpoint_dir is None:
+            res = experiment.run_study(cfg, seeds=args.seeds, physics=args.physics, chunk_steps=args.chunk_steps,
+                                       conditions=[cond], progress=progress, body=body,
+                                       on_chunk=lambda state: time.perf_counter() - t0 > args.budget_s)
+        else:
+            from lmnav.study import run_with_checkpoints
+
+            res = run_with_checkpoints(cfg, seeds=args.seeds, physics=args.physics, chunk_steps=args.chunk_steps,
+                                       conditions=[cond], progress=progress, checkpoint_dir=args.checkpoint_dir,
+                                       resume=args.resume, keep=1, body=body,
+                                       should_stop=lambda: time.perf_counter() - t0 > args.budget_s)
         out = summarize(res, args.budget_s)
+        if body is not None or (args.physics == "mjx" and cfg.robot.kind == "amos"):
+            import dataclasses
+
+            from lmnav.envs.mjx_amos import DEFAULT_GEOMETRY
+
+            out["geometry"] = dataclasses.asdict(body.geom if body is not None else DEFAULT_GEOMETRY)
+        out.update(command="python -m experiments.mjx_study " + " ".join(argv if argv is not None else sys.argv[1:]),
+                   resumed_from_chunk=res.extra.get("resumed_from_chunk"),
+                   elapsed_total_s=res.extra.get("elapsed_total_s", res.wall_s))
         print(f"{out['experiment']} ({out['physics']}) on {out['device']}: {out['us_per_control_step'] / 1e3:.2f} ms "
               f"per control step at {out['seeds']} lanes; {max(out['total_steps']):,} steps in {out['wall_s']:.0f} s "
               f"+ {out['compile_s']:.0f} s compile; trials {min(out['epochs'])}-{max(out['epochs'])}; "

@@ -169,3 +169,66 @@ def test_walking_into_a_wall_is_blocked():
     assert float(s.data.qpos[2]) > 0.05
     rays = np.asarray(jax.jit(body.ray_lengths)(s))
     assert rays.min() < 0.05 and rays.max() < 0.4  # now nose to the wall (it may have yawed a bit)
+
+
+# --------------------------------------------------------------------------------------------
+# Cost levers (docs/mjx_amos_cost.md): MJCF-level checks, no MJX compile
+# --------------------------------------------------------------------------------------------
+
+
+def test_perimeter_walls_are_found_only_for_an_enclosing_four():
+    from lmnav.envs.mjcf_arena import perimeter_walls
+
+    st = static_from_config(load_config("exp3"))
+    walls = perimeter_walls(st.obstacles)
+    assert sorted(walls) == [0, 1, 2, 3]  # obstacles_from_arena puts the walls first; boxes are not walls
+    (x0, x1), (y0, y1) = load_config("exp3").arena.x_range, load_config("exp3").arena.y_range
+    faces = {i: (c, n) for i, (c, n, _) in walls.items()}
+    assert faces[0] == ((x0, (y0 + y1) / 2), (1.0, 0.0)) and faces[1] == ((x1, (y0 + y1) / 2), (-1.0, 0.0))
+    assert faces[2] == (((x0 + x1) / 2, y0), (0.0, 1.0)) and faces[3] == (((x0 + x1) / 2, y1), (0.0, -1.0))
+    lone = Obstacles(((0.615, 0.0),), ((0.1, 1.0),), (0.0,), (0.5,))
+    assert perimeter_walls(lone) == {} and perimeter_walls(Obstacles((), (), (), ())) == {}
+
+
+def test_plane_walls_are_the_same_surface_seen_from_inside():
+    st = static_from_config(load_config("exp3"))
+    models = {w: mujoco.MjModel.from_xml_string(
+        mjx_amos.make_amos_mjcf(st, dataclasses.replace(mjx_amos.DEFAULT_GEOMETRY, walls=w))) for w in ("box", "plane")}
+    box, plane = models["box"], models["plane"]
+    assert plane.npair == box.npair and plane.ngeom == box.ngeom
+    assert np.sum(plane.geom_type == mujoco.mjtGeom.mjGEOM_PLANE) == 1 + 4  # ground + four walls
+    rng = np.random.default_rng(0)
+    group = np.array([0, 1, 0, 0, 0, 0], np.uint8)
+    datas = {w: mujoco.MjData(m) for w, m in models.items()}
+    for w, m in models.items():
+        mujoco.mj_forward(m, datas[w])
+    gid = np.zeros(1, np.int32)
+    n_hit_wall = 0
+    for _ in range(400):  # horizontal rays from random points inside the arena, at trunk height
+        p = np.array([rng.uniform(-0.45, 7.45), rng.uniform(-6.95, 0.95), 0.1])
+        a = rng.uniform(0, 2 * math.pi)
+        v = np.array([math.cos(a), math.sin(a), 0.0])
+        hb = mujoco.mj_ray(box, datas["box"], p, v, group, 1, -1, gid)
+        idb = int(gid[0])
+        hp = mujoco.mj_ray(plane, datas["plane"], p, v, group, 1, -1, gid)
+        assert int(gid[0]) == idb and hp == pytest.approx(hb, abs=1e-9)
+        n_hit_wall += idb in [mujoco.mj_name2id(box, mujoco.mjtObj.mjOBJ_GEOM, f"obstacle{i}") for i in range(4)]
+    assert n_hit_wall > 50  # the walls were really hit, not only the boxes
+
+
+def test_contact_cap_substeps_and_solver_options_reach_the_model():
+    st = static_from_config(load_config("exp3"))
+    g = mjx_amos.geometry_with(["max_contact_points=12", "substeps=5", "ls_iterations=3", "iterations=2",
+                                "cone=elliptic"])
+    m = mujoco.MjModel.from_xml_string(mjx_amos.make_amos_mjcf(st, g))
+    k = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_NUMERIC, "max_contact_points")
+    assert k >= 0 and m.numeric_data[m.numeric_adr[k]] == 12
+    assert m.opt.timestep == pytest.approx(0.02) and g.n_substeps(st.control_interval) == 5
+    assert (m.opt.ls_iterations, m.opt.iterations, m.opt.cone) == (3, 2, mujoco.mjtCone.mjCONE_ELLIPTIC)
+    m0 = mujoco.MjModel.from_xml_string(mjx_amos.make_amos_mjcf(
+        st, mjx_amos.geometry_with(["max_contact_points=-1"])))
+    assert mujoco.mj_name2id(m0, mujoco.mjtObj.mjOBJ_NUMERIC, "max_contact_points") == -1
+    with pytest.raises(ValueError, match="nope"):
+        mjx_amos.geometry_with(["nope=1"])
+    with pytest.raises(ValueError, match="substeps"):
+        mjx_amos.geometry_with(["substeps=abc"])

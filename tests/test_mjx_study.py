@@ -25,3 +25,19 @@ def test_bad_arguments_exit_2(capsys):
     assert mjx_study.main(["exp1", "--physics", "kinematic", "--condition", "nope"]) == 2
     err = capsys.readouterr().err
     assert "error:" in err and "nope" in err
+
+
+def test_checkpointed_study_stops_on_budget_and_resumes_to_the_uninterrupted_result(tmp_path):
+    base = ["exp1", "--physics", "kinematic", "--seeds", "2", "--epoch-cap", "4", "--chunk-steps", "3000"]
+    ck = tmp_path / "ck"
+    a, b, u = tmp_path / "a.json", tmp_path / "b.json", tmp_path / "u.json"
+    assert mjx_study.main(base + ["--budget-s", "0", "--checkpoint-dir", str(ck), "--json", str(a)]) == 0
+    first = json.loads(a.read_text())
+    assert first["stopped_early"] is True and first["total_steps"] == [3000, 3000]
+    assert mjx_study.main(base + ["--budget-s", "1e9", "--checkpoint-dir", str(ck), "--resume", "--json", str(b)]) == 0
+    assert mjx_study.main(base + ["--budget-s", "1e9", "--json", str(u)]) == 0
+    done, ref = json.loads(b.read_text()), json.loads(u.read_text())
+    assert done["resumed_from_chunk"] == 0 and done["stopped_early"] is False
+    for k in ("epochs", "total_steps", "trials", "test_phases_reached", "w1", "converged"):
+        assert done[k] == ref[k], k
+    assert mjx_study.main(base + ["--resume"]) == 2  # --resume needs --checkpoint-dir

@@ -43,6 +43,7 @@ for 1 lane, ~2.5 ms per lane-step at 4-16 lanes.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -93,13 +94,42 @@ class AmosGeometry:
     foot_friction: float = 1.0  # sliding friction of the rubber feet (pair value)
     foot_torsion: float = 0.01
     feet_vs_obstacles: str = "front"  # "front": feet of R0/L0 only; "all": all six feet
-    physics_dt: float = 0.01
+    physics_dt: float = 0.01  # at the config's control_interval substeps (0.1 s control step)
     iterations: int = 5
     ls_iterations: int = 8
     solver: str = "Newton"
+    cone: str = "pyramidal"
+    # cost levers (docs/mjx_amos_cost.md, docs/fidelity.md "MJX AMOS II cost levers"):
+    walls: str = "box"  # "plane": the four perimeter walls as half-space planes at their inner faces
+    max_contact_points: int = -1  # MJX cap on the contacts entering the solver (nearest first); -1: none
+    substeps: int = 0  # physics steps per control step; 0: the config's control_interval
+
+    def n_substeps(self, control_interval: int) -> int:
+        return int(self.substeps) or int(control_interval)
+
+    def timestep(self, control_interval: int) -> float:
+        """Physics step (s): the control step (control_interval x physics_dt) over the substeps."""
+        return control_interval * self.physics_dt / self.n_substeps(control_interval)
 
 
 DEFAULT_GEOMETRY = AmosGeometry()
+
+
+def geometry_with(sets=(), base: AmosGeometry = DEFAULT_GEOMETRY) -> AmosGeometry:
+    """``base`` with ``KEY=VALUE`` overrides (for the calibration / cost CLIs), each value parsed
+    as the field's type; ValueError names a bad key or value."""
+    kw = {}
+    fields = {f.name: f for f in dataclasses.fields(AmosGeometry)}
+    for item in sets:
+        key, sep, val = item.partition("=")
+        if not sep or key not in fields:
+            raise ValueError(f"--geometry {item!r}: expected KEY=VALUE with KEY one of AmosGeometry's fields")
+        typ = type(getattr(base, key))
+        try:
+            kw[key] = typ(val) if typ is not bool else val.lower() in ("1", "true", "yes")
+        except ValueError:
+            raise ValueError(f"--geometry {key}: {val!r} is not a {typ.__name__}") from None
+    return dataclasses.replace(base, **kw)
 
 
 def _f(v) -> str:
@@ -177,14 +207,18 @@ def _contact_xml(g: AmosGeometry, n_obstacles: int) -> str:
     return "\n    ".join(out)
 
 
-def robot_mjcf(worldbody: str, n_obstacles: int, g: AmosGeometry, pos, heading: float) -> str:
-    """A complete MJCF document: options, the given world-body children and the robot."""
+def robot_mjcf(worldbody: str, n_obstacles: int, g: AmosGeometry, pos, heading: float,
+               timestep: float | None = None) -> str:
+    """A complete MJCF document: options, the given world-body children and the robot
+    (physics step ``timestep`` s, default ``g.physics_dt``)."""
+    custom = ("" if g.max_contact_points < 0 else
+              f'\n  <custom>\n    <numeric name="max_contact_points" data="{int(g.max_contact_points)}"/>\n  </custom>')
     return f"""<mujoco model="amos2">
   <compiler angle="radian" autolimits="true"/>
-  <option timestep="{g.physics_dt}" iterations="{g.iterations}" ls_iterations="{g.ls_iterations}"
-          integrator="implicitfast" solver="{g.solver}" cone="pyramidal">
+  <option timestep="{g.physics_dt if timestep is None else timestep:.9g}" iterations="{g.iterations}" ls_iterations="{g.ls_iterations}"
+          integrator="implicitfast" solver="{g.solver}" cone="{g.cone}">
     <flag eulerdamp="disable"/>
-  </option>
+  </option>{custom}
   <default>
     <joint armature="{g.armature}" damping="{g.damping}"/>
   </default>
@@ -218,8 +252,9 @@ def make_amos_mjcf(static, geom: AmosGeometry = DEFAULT_GEOMETRY, start_z: float
     """MJCF of the arena of ``static`` (walls, boxes, landmark sites) with the hexapod at
     ``static.start`` (x, y in m, heading in deg CCW from +x), trunk centre at ``start_z`` m."""
     x, y, h = static.start
-    world = arena_worldbody_xml(static.obstacles, _landmarks(static))
-    return robot_mjcf(world, static.obstacles.count, geom, (x, y, start_z), math.radians(h))
+    world = arena_worldbody_xml(static.obstacles, _landmarks(static), plane_walls=geom.walls == "plane")
+    return robot_mjcf(world, static.obstacles.count, geom, (x, y, start_z), math.radians(h),
+                      geom.timestep(static.control_interval))
 
 
 ASSET_PATH = Path(__file__).resolve().parent / "assets" / "amos2.xml"
@@ -273,7 +308,9 @@ class MJXAmosBody:
     def __init__(self, static, geom: AmosGeometry = DEFAULT_GEOMETRY):
         self.static = static
         self.geom = geom
-        self.control_interval = int(static.control_interval)
+        if geom.walls not in ("box", "plane") or geom.feet_vs_obstacles not in ("front", "all", "none"):
+            raise ValueError(f"AmosGeometry: walls {geom.walls!r} / feet_vs_obstacles {geom.feet_vs_obstacles!r}")
+        self.control_interval = geom.n_substeps(static.control_interval)  # physics steps per control step
         self.rays = static.rays
         xml = make_amos_mjcf(static, geom)
         m0 = mujoco.MjModel.from_xml_string(xml)
