@@ -403,6 +403,7 @@ def main(argv=None) -> int:
             print(f"{n:24s} {r['us_per_step'] / 1e3:8.2f} ms per control step at {a.lanes} lanes "
                   f"(x{r['us_per_step'] / base:.2f} of {names[0]}), {r['contact_slots']} contact slots, "
                   f"{r['efc_rows']} constraint rows, {r['hlo_ops']} HLO ops, compile {r['compile_s']:.0f} s", flush=True)
+        write_json_report(a.json, out)  # the timings, before the (optional) breakdowns
         if a.components:
             for n in [v.strip() for v in a.components.split(",") if v.strip() in bodies]:
                 s0 = loops[n]["s0"]
