@@ -39,6 +39,12 @@ v = v0 (1 - 0.37 |u|) (target 0.29-0.3), yaw drift at u = 0 below 0.001 rad/s. L
 
 Cost on CPU (2 cores, Exp. 3 arena, 38 contact slots): ~3 ms per control step (10 substeps)
 for 1 lane, ~2.5 ms per lane-step at 4-16 lanes.
+
+Cost levers (``AmosGeometry`` fields, all off by default; ``python -m experiments.amos_cost``,
+docs/mjx_amos_cost.md, docs/fidelity.md): ``walls="plane"`` (perimeter walls as half-space
+planes: the same surface from inside the arena), ``max_contact_points`` (the K nearest contacts
+enter the solver), ``iterations`` / ``ls_iterations`` / ``substeps`` (physics changes: B =
+planes + K16 + ls 4 + it 2 lowers the yaw rate per unit u by 10 %).
 """
 
 from __future__ import annotations
