@@ -24,6 +24,7 @@ CASES = {
     "exp1": (2, ["learning.epoch_cap=12"]),
     "exp2": (2, ["learning.epoch_cap=6"]),
     "exp3": (2, ["learning.epoch_cap=4"]),
+    "exp4": (2, ["learning.epoch_cap=2"]),  # pinned from branch exp4 (f5d5807's code, the 60-seed call's)
 }
 
 
