@@ -35,7 +35,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from experiments._cli import fail, parse_sets, run_guarded
+from experiments._cli import check_args, check_out_dir, fail, parse_sets, run_guarded
 
 
 def variants_for(cfg) -> dict:
@@ -76,23 +76,34 @@ def variant_config(cfg, overrides, condition=None):
 
 
 def build_parser():
-    ap = argparse.ArgumentParser(prog="python -m experiments.ablations", description=__doc__.split("\n\n")[0])
-    ap.add_argument("experiment")
-    ap.add_argument("--seeds", type=int, default=None, help=f"seeds per variant (default {DEFAULT_SEEDS})")
-    ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--seed-range", default=None, metavar="A:B", help="run seeds A..B-1 only")
-    ap.add_argument("--out", type=Path, default=None)
-    ap.add_argument("--only", action="append", default=None, help="run only these variants (repeatable)")
+    ap = argparse.ArgumentParser(prog="python -m experiments.ablations", description=__doc__.split("\n\n")[0],
+                                 formatter_class=argparse.RawDescriptionHelpFormatter,
+                                 epilog="\n\n".join(__doc__.split("\n\n")[1:]))
+    ap.add_argument("experiment", help="exp1, exp2, exp3 or a path to a YAML task file")
+    ap.add_argument("--seeds", type=int, default=None,
+                    help=f"seeds per variant (default {DEFAULT_SEEDS}); excludes --seed-range")
+    ap.add_argument("--seed", type=int, default=0, help="base PRNG seed: seed i uses fold_in(PRNGKey(SEED), i) (default 0)")
+    ap.add_argument("--seed-range", default=None, metavar="A:B",
+                    help="run seeds A..B-1 only (the same keys as in the full run), to spread a study over processes")
+    ap.add_argument("--out", type=Path, default=None,
+                    help="folder for ablations.md/.csv/.png, ablations_lanes.csv and manifest.json (checked "
+                         "writable before the runs)")
+    ap.add_argument("--only", action="append", default=None, metavar="NAME",
+                    help="run only this variant (repeatable; names above)")
     ap.add_argument("--merge", nargs="+", type=Path, default=None, metavar="DIR",
-                    help="combine the ablations_lanes.csv of these output folders (no runs)")
-    ap.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE")
-    ap.add_argument("--chunk-steps", type=int, default=100_000)
-    ap.add_argument("--quiet", action="store_true")
+                    help="combine the ablations_lanes.csv of these output folders into one table (no runs; "
+                         "needs --out)")
+    ap.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE",
+                    help="override a config value for every variant, e.g. --set learning.epoch_cap=300 (repeatable)")
+    ap.add_argument("--chunk-steps", type=int, default=100_000,
+                    help="control steps per jitted chunk (default 100000; progress is shown after each)")
+    ap.add_argument("--quiet", action="store_true", help="no progress output")
     return ap
 
 
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
+    args.argv = list(sys.argv[1:] if argv is None else argv)
     return run_guarded(lambda: _main(args))
 
 
@@ -119,13 +130,18 @@ def _main(args) -> int:
 
     if args.seeds is not None and args.seeds < 1:
         fail("--seeds: must be >= 1")
+    check_args(args)
+    check_out_dir(args.out, "--out")  # before the runs
+    from lmnav.io.results import new_run_id
+
+    args.run_id = new_run_id()  # shared by every rewrite of this run's files (manifest.json)
     base = load_config(args.experiment, parse_sets(args.sets))
     cond = base.conditions[0][0]
     if args.merge:
         if args.out is None:
             fail("--merge needs --out")
         lanes, skipped = _read_lanes(args.merge)
-        return _write(args, base.name, cond, _rows(lanes), skipped, lanes)
+        return _write(args, base, cond, _rows(lanes), skipped, lanes)
     allv = variants_for(base)
     names = args.only or list(allv)
     unknown = [n for n in names if n not in allv]
@@ -135,10 +151,10 @@ def _main(args) -> int:
     cfgs = {n: variant_config(base, allv[n], cond) for n in names}  # validates every variant first
     def partial(lanes, skipped):  # after each batched call: the finished groups are on disk
         if args.out is not None:
-            _write(args, base.name, cond, _rows(lanes), skipped, lanes, echo=False)
+            _write(args, base, cond, _rows(lanes), skipped, lanes, echo=False)
 
     lanes, skipped = _run_variants(args, cfgs, first, nseeds, on_group=partial)
-    return _write(args, base.name, cond, _rows(lanes), skipped, lanes)
+    return _write(args, base, cond, _rows(lanes), skipped, lanes)
 
 
 def _run_variants(args, cfgs, first, nseeds, on_group=None):
@@ -174,10 +190,13 @@ def _run_variants(args, cfgs, first, nseeds, on_group=None):
         res = run_study(c0, chunk_steps=args.chunk_steps, progress=prog, batch=batch)
         prog.close()
         wa = np.abs(res.weights[:, 1]).max(-1)
+        group = dict(members=members, lanes=len(res.trials), device=res.device, wall_s=res.wall_s,
+                     compile_s=res.compile_s)  # for report.html (not in ablations_lanes.csv)
         for i, n in enumerate(res.conditions):
             lanes.append(dict(variant=n, seed=res.seeds[i], trials=res.trials[i], converged=bool(res.converged[i]),
                               diverged=bool(res.diverged[i]), w1=float(res.w1[i]), wa_absmax=float(wa[i]),
-                              epochs=int(res.epochs[i]), total_steps=int(res.total_steps[i])))
+                              epochs=int(res.epochs[i]), total_steps=int(res.total_steps[i]), group=group,
+                              last_reached=_last_reached(res, i)))
         print(f"{'+'.join(members)}: {len(res.trials)} lanes, wall {res.wall_s:.1f} s, "
               f"compile {res.compile_s:.1f} s on {res.device}", flush=True)
         lanes.sort(key=lambda r: (order[r["variant"]], r["seed"]))
@@ -205,45 +224,66 @@ def _rows(lanes):
 def _read_lanes(dirs):
     import csv
 
+    from lmnav.safeio import InputError, check_file_size
+
     lanes, seen = [], set()
     for d in dirs:
         f = d / "ablations_lanes.csv"
         if not f.is_file():
             fail(f"--merge: {f} not found")
-        with open(f, newline="") as fh:
-            for r in csv.DictReader(fh):
-                key = (r["variant"], int(r["seed"]))
+        try:
+            check_file_size(f, 64 << 20, "--merge")
+        except InputError as e:
+            fail(str(e))
+        with open(f, newline="", encoding="utf-8", errors="replace") as fh:
+            for line, r in enumerate(csv.DictReader(fh), start=2):
+                try:
+                    key = (str(r["variant"]), int(r["seed"]))
+                    rec = dict(variant=key[0], seed=key[1], trials=int(r["trials"]) if r["trials"] else None,
+                               converged=r["converged"] == "True", diverged=r["diverged"] == "True",
+                               w1=float(r["w1"]), wa_absmax=float(r["wa_absmax"]), epochs=int(r["epochs"]),
+                               total_steps=int(r["total_steps"]))
+                except (KeyError, TypeError, ValueError) as e:
+                    fail(f"--merge: {f} line {line}: not an ablations_lanes.csv row ({type(e).__name__}: {e})")
                 if key in seen:
                     fail(f"--merge: variant {key[0]} seed {key[1]} appears twice")
                 seen.add(key)
-                lanes.append(dict(variant=r["variant"], seed=int(r["seed"]),
-                                  trials=int(r["trials"]) if r["trials"] else None,
-                                  converged=r["converged"] == "True", diverged=r["diverged"] == "True",
-                                  w1=float(r["w1"]), wa_absmax=float(r["wa_absmax"]), epochs=int(r["epochs"]),
-                                  total_steps=int(r["total_steps"])))
+                lanes.append(rec)
     lanes.sort(key=lambda r: r["seed"])
     return lanes, {}
 
 
-def _write(args, name, cond, rows, skipped, lanes=None, echo=True) -> int:
-    from lmnav.io.results import atomic_write_text
+def _last_reached(res, i):
+    """Phases the lane's last test trial reached (None without a test trial)."""
+    import numpy as np
 
+    tests = np.flatnonzero(np.asarray(res.history["test"][i][: int(res.epochs[i])]))
+    return int(res.history["reached"][i][tests[-1]]) if tests.size else None
+
+
+def _write(args, base, cond, rows, skipped, lanes=None, echo=True) -> int:
+    from lmnav.io.report import ablations_report
+    from lmnav.io.results import atomic_write_text, begin_outputs, finish_outputs
+
+    name = base.name
     md = _markdown(name, cond, rows, skipped)
     if echo:
         for r in rows:
             print(_fmt_row(r), flush=True)
         print(md)
     if args.out is not None:
-        args.out.mkdir(parents=True, exist_ok=True)
-        atomic_write_text(args.out / "ablations.md", md)
+        begin_outputs(args.out)  # no manifest until this rewrite is complete
+        files = [atomic_write_text(args.out / "ablations.md", md)]
         hdr = list(rows[0])
-        atomic_write_text(args.out / "ablations.csv",
-                          ",".join(hdr) + "\n" + "\n".join(",".join("" if r[k] is None else str(r[k]) for k in hdr)
-                                                           for r in rows) + "\n")
+        files.append(atomic_write_text(args.out / "ablations.csv", ",".join(hdr) + "\n" + "\n".join(
+            ",".join("" if r[k] is None else str(r[k]) for k in hdr) for r in rows) + "\n"))
         if lanes:
-            atomic_write_text(args.out / "ablations_lanes.csv", ",".join(LANE_FIELDS) + "\n" + "\n".join(
-                ",".join("" if r[k] is None else str(r[k]) for k in LANE_FIELDS) for r in lanes) + "\n")
-        _bar(rows, args.out / "ablations.png", f"{name} ({cond})")
+            files.append(atomic_write_text(args.out / "ablations_lanes.csv", ",".join(LANE_FIELDS) + "\n" + "\n".join(
+                ",".join("" if r[k] is None else str(r[k]) for k in LANE_FIELDS) for r in lanes) + "\n"))
+        files.append(_bar(rows, args.out / "ablations.png", f"{name} ({cond})"))
+        files.append(ablations_report(base, cond, rows, lanes or [], args.out, skipped, args.argv, args.sets,
+                                      variants=variants_for(base)))
+        finish_outputs(args.out, args.run_id, files, experiment=name)
     return 0
 
 
@@ -269,12 +309,12 @@ def _markdown(name, cond, rows, skipped=None):
 
 def _bar(rows, path, title):
     """Mean ± sd of the converged runs per variant; each label carries the converged count, and a
-    variant with no converged run has no bar."""
+    variant with no converged run has no bar but a "0/n converged" mark."""
     from lmnav.io.plots import plot_condition_bars
 
-    label = {r["variant"]: f"{r['variant']}\n{round(r['converged_fraction'] * r['n'])}/{r['n']} conv." for r in rows}
-    plot_condition_bars({label[r["variant"]]: r["mean"] for r in rows}, {label[r["variant"]]: r["sd"] for r in rows},
-                        None, path, title=title)
+    return plot_condition_bars({r["variant"]: r["mean"] for r in rows}, {r["variant"]: r["sd"] for r in rows}, None,
+                               path, title=title,
+                               counts={r["variant"]: (round(r["converged_fraction"] * r["n"]), r["n"]) for r in rows})
 
 
 if __name__ == "__main__":

@@ -40,6 +40,7 @@ import numpy as np
 from lmnav import experiment, loop
 from lmnav.config import Config, config_to_dict
 from lmnav.experiment import StudyResult
+from lmnav.safeio import out_file, safe_name  # noqa: F401 - safe_name: re-exported (one place: lmnav.safeio)
 
 FORMAT = "lmnav-study-v2"
 POLICIES_FORMAT = "lmnav-study-policies-1"
@@ -174,16 +175,6 @@ def _short(e, limit: int = 260) -> str:
     return text if len(text) <= limit else text[: limit - 5] + " ...)"
 
 
-def safe_name(name: str) -> str:
-    """A file-name component from a config-defined name (a condition): letters, digits, '.', '_'
-    and '-' only, no leading dot, so that no config can make lmnav write outside the output
-    directory given on the command line."""
-    import re
-
-    out = re.sub(r"[^A-Za-z0-9_.-]", "_", str(name)).lstrip(".")
-    return out or "_"
-
-
 def _older_hint(d: Path, step: int) -> str:
     from lmnav.io import checkpoint as ckpt
 
@@ -253,10 +244,9 @@ def run_with_checkpoints(cfg: Config, seeds=None, seed=0, physics="kinematic", c
     if keep is not None and int(keep) < 1:
         raise ValueError(f"keep must be >= 1, got {keep}")
     batch = experiment.prepare(cfg, seeds, seed, conditions)
-    if body is None and physics != "kinematic":
-        from lmnav.envs.physics import make_body
+    from lmnav.envs.physics import body_unless_default
 
-        body = make_body(batch.static, physics)
+    body = body_unless_default(batch.static, physics, body)
     ident = study_identity(cfg, seeds, seed, physics, batch.condition_names)
     fp = ckpt.config_fingerprint(ident)
     state, start_chunk, offset, resumed_from, widths = None, 0, 0.0, None, []
@@ -518,29 +508,42 @@ def policies_meta(cfg: Config, res: StudyResult) -> dict:
             "condition_names": list(res.condition_names), "conditions": list(res.conditions),
             "seeds": [int(s) for s in res.seeds], "trials": res.trials,
             "converged": [bool(x) for x in res.converged], "diverged": [bool(x) for x in res.diverged],
-            "centre0": np.asarray(c0, np.float32).tolist(), "fingerprint": res.extra.get("fingerprint", "")}
+            "centre0": np.asarray(c0, np.float32).tolist(), "fingerprint": res.extra.get("fingerprint", ""),
+            # the lane-compaction schedule: lets experiments.replay --animate re-run a lane bitwise
+            "chunk_steps": res.extra.get("chunk_steps"), "widths": list(res.extra.get("widths") or [])}
 
 
 def write_outputs(cfg: Config, res: StudyResult, out: Path, figures: bool = True, body=None,
-                  log: Optional[Callable[[str], None]] = None) -> list[Path]:
-    """stats.json, trials.csv, tests.csv, policies/ (weights + centre0 of every lane), figures.
+                  log: Optional[Callable[[str], None]] = None, argv=None, sets=()) -> list[Path]:
+    """stats.json, trials.csv, tests.csv, policies/ (weights + centre0 of every lane), figures,
+    report.html (``argv``/``sets``: the command line and overrides it records), then manifest.json.
 
     Every file is written atomically (temporary file + rename; orbax commits its directories
     the same way). stats.json is written first and rewritten with the trace check after the
-    figures.
+    figures. The old manifest is removed first and the new one (the run id of stats.json and the
+    policies, the sha256 of every file) written last: a folder without one was not finished, and
+    a file whose hash differs is another run's (``lmnav.io.results.verify_outputs``).
     """
     from lmnav.io import checkpoint as ckpt
     from lmnav.io import results as rio
 
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    files = [rio.write_stats(out, stats_payload(cfg, res))]
+    out = rio.begin_outputs(out)  # no manifest until every file of this run is written
+    run_id = rio.new_run_id()
+
+    def stats():
+        return rio.write_stats(out, {**stats_payload(cfg, res), "run_id": run_id})
+
+    files = [stats()]
     files.append(rio.atomic_write_text(out / rio.TRIALS_FILE, trials_csv_text(res)))
     files.append(rio.atomic_write_text(out / TESTS_FILE, tests_csv_text(cfg, res)))
-    files.append(ckpt.save_policies(out / "policies", res.weights, policies_meta(cfg, res)))
+    files.append(ckpt.save_policies(out / "policies", res.weights, {**policies_meta(cfg, res), "run_id": run_id}))
     if figures:
         files.extend(write_figures(cfg, res, out, body=body, log=log))
-        rio.write_stats(out, stats_payload(cfg, res))
+        stats()
+    from lmnav.io.report import study_report
+
+    files.append(study_report(cfg, res, out, argv, sets))
+    files.append(rio.finish_outputs(out, run_id, files, experiment=cfg.name))
     return files
 
 
@@ -573,10 +576,9 @@ def trace_lane(cfg: Config, res: StudyResult, lane: int, body=None):
     """
     batch = experiment.prepare(cfg, len(res.lanes_of(res.condition_names[0])), res.extra.get("seed", 0),
                                res.condition_names)
-    if body is None and res.physics != "kinematic":
-        from lmnav.envs.physics import make_body
+    from lmnav.envs.physics import body_unless_default
 
-        body = make_body(batch.static, res.physics)
+    body = body_unless_default(batch.static, res.physics, body)
     static = batch.static
     widths, chunk_steps = res.extra.get("widths"), res.extra.get("chunk_steps")
     if not widths or not chunk_steps:
@@ -596,6 +598,19 @@ def trace_lane(cfg: Config, res: StudyResult, lane: int, body=None):
         s = runner.run_chunk(s, p, k)
     s = jax.tree_util.tree_map(lambda a: a[0], s)
     return batch, s, int(s.task.epoch) - static.first_epoch, True
+
+
+def trace_saved_lane(cfg: Config, meta: dict, lane: int, body=None):
+    """:func:`trace_lane` for one lane of saved policies (``policies_meta``): the same re-run,
+    bitwise where the policies carry the width schedule (saved since report.html / --animate)."""
+    import types
+
+    conds = list(meta["conditions"])
+    like = types.SimpleNamespace(
+        condition_names=list(meta["condition_names"]), physics=meta.get("physics", "kinematic"),
+        lanes_of=lambda c: [i for i, x in enumerate(conds) if x == c],
+        extra={"seed": int(meta["seed"]), "widths": meta.get("widths"), "chunk_steps": meta.get("chunk_steps")})
+    return trace_lane(cfg, like, lane, body)
 
 
 def path_csv_text(roll: dict) -> str:
@@ -623,7 +638,7 @@ def write_figures(cfg: Config, res: StudyResult, out: Path, body=None,
     summ = condition_summaries(res)
     for c in res.condition_names:
         pv = dict(cfg.paper).get(c)
-        files.append(plots.plot_histogram(summ[c]["trials"], out / f"hist_{safe_name(c)}.png",
+        files.append(plots.plot_histogram(summ[c]["trials"], out_file(out, f"hist_{c}.png"),
                                           paper_mean=pv.mean if pv else None, paper_sd=pv.sd if pv else None,
                                           title=f"{cfg.name} {c}: trials to convergence"))
     if len(res.condition_names) > 1:
@@ -632,7 +647,9 @@ def write_figures(cfg: Config, res: StudyResult, out: Path, body=None,
                                                {k: v.mean for k, v in cfg.paper}, out / "conditions.png",
                                                title=f"{cfg.name}: mean trials to convergence\n(converged: "
                                                      + ", ".join(f"{c} {summ[c]['converged']}/{summ[c]['n']}"
-                                                                 for c in res.condition_names) + ")"))
+                                                                 for c in res.condition_names) + ")",
+                                               counts={c: (summ[c]["converged"], summ[c]["n"])
+                                                       for c in res.condition_names}))
     lane = pick_trace_lane(res)
     if lane is None:
         log("figures: every lane diverged, no weight traces or greedy path")
