@@ -23,6 +23,8 @@ many seeds (and parameter sets) in one call. ``make_chunk`` advances a state by 
 
 from __future__ import annotations
 
+import os
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -288,8 +290,17 @@ class _Kernel:
         new = _tree_where(rp, new, s)
         return new.replace(hist=hist)
 
-    def control(self, s: LoopState, p: Params):
+    def control(self, s: LoopState, p: Params, gate=None):
+        """One control step; with ``gate`` (a bool) the step is applied only where it is True.
+
+        A gated-off step leaves the state bitwise unchanged: the weight / increment arrays get
+        -0.0 added at the window's units (x + -0.0 == x for every float x, so the scatter stays
+        in place instead of a select copying 2 x N floats), every other leaf is selected.
+        """
         st, body, ag, tk = self.static, self.body, s.agent, s.task
+
+        def masked(x):
+            return x if gate is None else jnp.where(gate, x, jnp.asarray(-0.0, x.dtype))
         nph, seq = st.n_phases, self.seq
         act = ~is_done(st, s)
         key, k = jax.random.split(s.key)
@@ -350,14 +361,15 @@ class _Kernel:
             # plain SGD: w + lr * inc at the window's units only (the same arithmetic as the
             # optax sgd transformation applied to the dense increment, without touching all N)
             lr = jnp.stack([p.critic_lr, p.actor_lr])[:, None]
-            w = self.accumulate(w, idx_prev, lr * jnp.stack([inc_c, inc_a]))
+            w = self.accumulate(w, idx_prev, masked(lr * jnp.stack([inc_c, inc_a])))
             diverged = diverged | ~(jnp.all(jnp.isfinite(v_t)) & jnp.isfinite(a_t))
         elif st.online:
             inc = self.accumulate(jnp.zeros_like(pend), idx_prev, jnp.stack([inc_c, inc_a]))
             wc2, oc2 = actor.apply_increment(self.tx_c, w[0], opt_c, inc[0])
             wa2, oa2 = actor.apply_increment(self.tx_a, w[1], opt_a, inc[1])
-            w = jnp.where(learn, jnp.stack([wc2, wa2]), w)
-            opt_c, opt_a = _tree_where(learn, oc2, opt_c), _tree_where(learn, oa2, opt_a)
+            apply = learn if gate is None else learn & gate
+            w = jnp.where(apply, jnp.stack([wc2, wa2]), w)
+            opt_c, opt_a = _tree_where(apply, oc2, opt_c), _tree_where(apply, oa2, opt_a)
             diverged = diverged | ~jnp.all(jnp.isfinite(w))
         elif st.sequential_replay:
             # replay this sample now against the shadow weights (== the in-order replay at trial end)
@@ -366,9 +378,9 @@ class _Kernel:
             e_s = ag.u_prev - jnp.clip(sh[1], -p.actor_clip, p.actor_clip)
             inc_s = jnp.stack([p.critic_lr * critic.increment(delta_s, ag.phi_prev, learn),
                                p.actor_lr * jnp.where(gated, e_s, 0.0) * ag.phi_prev])
-            pend = self.accumulate(pend, idx_prev, inc_s)
+            pend = self.accumulate(pend, idx_prev, masked(inc_s))
         else:
-            pend = self.accumulate(pend, idx_prev, jnp.stack([inc_c, inc_a]))
+            pend = self.accumulate(pend, idx_prev, masked(jnp.stack([inc_c, inc_a])))
         # 9. motor command -----------------------------------------------------------------------
         motor_on = ~failure & (stepnumber >= st.motor_hold_steps)
         motor_u = jnp.where(motor_on, u, tk.motor_u)
@@ -389,10 +401,13 @@ class _Kernel:
         new = LoopState(key=key, body=new_body, sensors=sens, agent=agent, task=task, hist=s.hist)
         metrics = dict(u=u, a=a_t, v=v_t, eps=eps, ico=ico_out, r=r, delta=delta, m=m, x=x,
                        pose=jnp.stack(body.pose(s.body)), failure=failure, learn=learn, ico_learned=ico_learned)
+        if gate is not None:  # w, pend: gated above (in place); hist: untouched by a control step
+            new = _tree_where(gate, new, s)
+            new = new.replace(agent=new.agent.replace(w=w, pend=pend, opt_c=opt_c, opt_a=opt_a))
         return new, metrics
 
 
-def _advance(start, control, pending, running, s, p, max_steps):
+def _advance(start, control, pending, running, s, p, max_steps, unroll=1):
     """At most max_steps steps of ``(start where pending, then control)`` while ``running``.
 
     Two nested loops run exactly that sequence of steps: the outer one does the trial-start half
@@ -400,6 +415,12 @@ def _advance(start, control, pending, running, s, p, max_steps):
     their flag), the inner one runs the control steps until some trial ends. Keeping the
     conditional out of the inner loop lets XLA update the weight and increment arrays in place;
     with the conditional in the loop body it copied both (2 x N floats per lane) on every step.
+
+    ``unroll`` > 1 puts that many control steps in one inner iteration (fewer loop-condition
+    round trips, on a GPU one host synchronisation per iteration): steps 2.. of an iteration are
+    gated by the inner condition re-evaluated before each (``control(s, p, ok)`` leaves the state
+    bitwise unchanged where ``ok`` is False), so the sequence of steps, and where the loop stops,
+    is the same as with ``unroll=1``.
     """
 
     def inner_cond(c):
@@ -407,7 +428,11 @@ def _advance(start, control, pending, running, s, p, max_steps):
         return running(st) & (i < max_steps) & ~pending(st)
 
     def inner_body(c):
-        return control(c[0], p)[0], c[1] + 1
+        st, i = control(c[0], p)[0], c[1] + 1
+        for _ in range(unroll - 1):
+            ok = inner_cond((st, i))
+            st, i = control(st, p, ok)[0], i + ok.astype(i.dtype)
+        return st, i
 
     def outer_cond(c):
         return running(c[0]) & (c[1] < max_steps)
@@ -448,13 +473,13 @@ def _unlane(tree):
     return jax.tree_util.tree_map(lambda x: x[0], tree)
 
 
-def make_chunk(static: Static, body=None):
+def make_chunk(static: Static, body=None, unroll: int | None = None):
     """chunk(state, params, max_steps) -> state: at most max_steps steps, stops when done.
 
     The single-seed program is the batched one with one lane, so a single run and the same seed
     in a batch of one are bit-identical.
     """
-    _, bchunk, _ = make_batch(static, body)
+    _, bchunk, _ = make_batch(static, body, unroll=unroll)
 
     def chunk(s: LoopState, p: Params, max_steps):
         return _unlane(bchunk(_lane(s), _lane(p), max_steps))
@@ -462,7 +487,19 @@ def make_chunk(static: Static, body=None):
     return chunk
 
 
-def make_batch(static: Static, body=None, record_weights: bool = False):
+def default_unroll() -> int:
+    """Control steps per inner loop iteration: ``LMNAV_UNROLL`` if set, else 1 on the CPU (no
+    per-iteration synchronisation there) and :data:`GPU_UNROLL` off it."""
+    env = os.environ.get("LMNAV_UNROLL", "").strip()
+    if env:
+        return max(1, int(env))
+    return 1 if jax.default_backend() == "cpu" else GPU_UNROLL
+
+
+GPU_UNROLL = 1
+
+
+def make_batch(static: Static, body=None, record_weights: bool = False, unroll: int | None = None):
     """Batched runner over a leading lane axis (seeds x parameter sets), without per-lane loops.
 
     Returns (init, chunk, run):
@@ -475,7 +512,13 @@ def make_batch(static: Static, body=None, record_weights: bool = False):
     """
     body = body or make_body(static)
     k = _Kernel(static, body)
-    vstart, vcontrol = jax.vmap(k.trial_start), jax.vmap(k.control)
+    unroll = default_unroll() if unroll is None else int(unroll)
+    vstart = jax.vmap(k.trial_start)
+
+    def vcontrol(s, p, gate=None):
+        if gate is None:
+            return jax.vmap(k.control)(s, p)
+        return jax.vmap(k.control, in_axes=(0, 0, None))(s, p, gate)
 
     vinit = jax.vmap(lambda k, p: init_state(static, body, k, p, record_weights))
 
@@ -486,7 +529,7 @@ def make_batch(static: Static, body=None, record_weights: bool = False):
         return jnp.any(s.task.reset_pending & ~is_done(static, s))
 
     def chunk(s, p, max_steps):
-        return _advance(vstart, vcontrol, pending, running, s, p, max_steps)
+        return _advance(vstart, vcontrol, pending, running, s, p, max_steps, unroll)
 
     def run(keys, p):
         return chunk(vinit(keys, p), p, jnp.asarray(_NO_LIMIT, I32))
@@ -494,12 +537,12 @@ def make_batch(static: Static, body=None, record_weights: bool = False):
     return vinit, chunk, run
 
 
-def make_run(static: Static, body=None, record_weights: bool = False):
+def make_run(static: Static, body=None, record_weights: bool = False, unroll: int | None = None):
     """run(key, params) -> final LoopState: the whole learning run of one seed (jit/vmap-able).
 
     A batch of one lane of :func:`make_batch` (bit-identical to that seed run in a batch of one).
     """
-    _, _, brun = make_batch(static, body, record_weights)
+    _, _, brun = make_batch(static, body, record_weights, unroll)
 
     def run(key, p: Params):
         return _unlane(brun(key[None], _lane(p)))

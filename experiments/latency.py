@@ -1,0 +1,216 @@
+"""Per-step latency of the batched control loop: compile-option and unroll variants, compared
+back to back in one process, with a profile of where a step's time goes.
+
+    python -m experiments.latency exp2 [--physics mjx] [--lanes 60] [--steps 300] [--rounds 3]
+                                  [--variants default,cb_while,...] [--unroll 1,2,4]
+                                  [--profile VARIANT[:UNROLL],...] [--dump DIR] [--json OUT]
+
+Every (variant, unroll) pair is compiled from the same lowered chunk (the unroll factor changes
+the graph, so one lowering per factor); the timed calls alternate between the pairs round by
+round (a loaded machine then slows all of them alike) and the best round is reported. Each pair's
+final state is compared bit for bit with the first pair's (``same_state``): a compile option or
+an unroll factor must not change a lane's numbers.
+
+Variants are named sets of XLA compile options (:data:`VARIANTS`); on the CPU ``default`` is
+``lmnav._xla_cpu``'s. ``--profile`` runs one pair under ``jax.profiler`` and reads the trace:
+device kernels per control step, their busy time, and the gaps between them (launch overhead).
+"""
+
+from __future__ import annotations
+
+import argparse
+import glob
+import os
+import sys
+import time
+
+# XLA:GPU command-buffer (CUDA graph) settings; "+X" adds X to XLA's default command types
+VARIANTS = {
+    "default": {},
+    "cb_off": {"xla_gpu_enable_command_buffer": ""},
+    "cb_while": {"xla_gpu_enable_command_buffer": "+WHILE,+CONDITIONAL"},
+    "cb_while_min1": {"xla_gpu_enable_command_buffer": "+WHILE,+CONDITIONAL", "xla_gpu_graph_min_graph_size": 1},
+    "cb_all_min1": {"xla_gpu_enable_command_buffer": "FUSION,CUBLAS,CUBLASLT,CUSTOM_CALL,CUDNN,DYNAMIC_SLICE_FUSION,"
+                                                     "WHILE,CONDITIONAL", "xla_gpu_graph_min_graph_size": 1},
+    "cb_while_conc": {"xla_gpu_enable_command_buffer": "+WHILE,+CONDITIONAL", "xla_gpu_graph_min_graph_size": 1,
+                      "xla_gpu_graph_enable_concurrent_region": True},
+    "cpu_plain": None,  # CPU: a plain compile (no lmnav._xla_cpu options)
+}
+
+
+def _compile(lowered, name: str, profiling: bool = False):
+    import jax
+
+    from lmnav import _xla_cpu
+
+    if jax.default_backend() == "cpu":
+        if name == "cpu_plain":
+            return lowered.compile()
+        if name != "default":
+            raise SystemExit(f"variant {name}: GPU only")
+        return _xla_cpu.compile(lowered)
+    opts = dict(VARIANTS[name] or {})
+    if profiling and opts:
+        opts["xla_enable_command_buffers_during_profiling"] = True
+    return lowered.compile(compiler_options=opts) if opts else lowered.compile()
+
+
+def _fusions(compiled) -> dict:
+    import re
+
+    txt = compiled.as_text()
+    return dict(fusions=len(re.findall(r" fusion\(", txt)), whiles=txt.count(" while("),
+                conditionals=txt.count(" conditional("), scatters=len(re.findall(r" scatter\(", txt)),
+                custom_calls=txt.count(" custom-call("))
+
+
+def _profile(compiled, s0, p, k, steps: int, outdir: str) -> dict:
+    """Run ``compiled`` under jax.profiler and summarise the device trace per control step."""
+    import jax
+
+    jax.profiler.start_trace(outdir)
+    jax.block_until_ready(compiled(s0, p, k))
+    jax.profiler.stop_trace()
+    files = sorted(glob.glob(os.path.join(outdir, "**", "*.xplane.pb"), recursive=True), key=os.path.getmtime)
+    if not files:
+        return dict(error="no trace written")
+    from jax.profiler import ProfileData
+
+    pd = ProfileData.from_file(files[-1])
+    out = dict(trace=files[-1], planes=[])
+    for plane in pd.planes:
+        if not plane.name.startswith("/device:"):
+            continue
+        for line in plane.lines:
+            ev = [(e.start_ns, e.duration_ns, e.name) for e in line.events]
+            if not ev:
+                continue
+            ev.sort()
+            busy = sum(d for _, d, _ in ev)
+            span = ev[-1][0] + ev[-1][1] - ev[0][0]
+            gaps = [b[0] - (a[0] + a[1]) for a, b in zip(ev, ev[1:])]
+            names: dict = {}
+            for _, d, n in ev:
+                c = names.setdefault(n, [0, 0])
+                c[0] += 1
+                c[1] += d
+            top = sorted(names.items(), key=lambda kv: -kv[1][1])[:25]
+            gs = sorted(gaps)
+            out["planes"].append(dict(
+                plane=plane.name, line=line.name, events=len(ev), events_per_step=len(ev) / steps,
+                busy_us_per_step=busy / steps / 1e3, span_us_per_step=span / steps / 1e3,
+                gap_median_us=(gs[len(gs) // 2] / 1e3) if gs else None,
+                gap_p90_us=(gs[int(0.9 * len(gs))] / 1e3) if gs else None,
+                top=[dict(name=n[:90], count=c, per_step=c / steps, us_per_step=t / steps / 1e3) for n, (c, t) in top]))
+    return out
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m experiments.latency", description=__doc__.split("\n\n")[0])
+    ap.add_argument("experiment")
+    ap.add_argument("--physics", default="kinematic", choices=("kinematic", "mjx"))
+    ap.add_argument("--lanes", type=int, default=60)
+    ap.add_argument("--steps", type=int, default=300, help="control steps per timed call")
+    ap.add_argument("--rounds", type=int, default=3, help="timed calls per pair (alternating)")
+    ap.add_argument("--variants", default="default")
+    ap.add_argument("--unroll", default="1")
+    ap.add_argument("--profile", default=None, metavar="VARIANT[:UNROLL],...")
+    ap.add_argument("--profile-steps", type=int, default=50)
+    ap.add_argument("--dump", default=None, metavar="DIR", help="write each pair's optimised HLO here")
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
+    ap.add_argument("--json", default=None)
+    args = ap.parse_args(argv)
+
+    from experiments._cli import fail, parse_sets, run_guarded, write_json_report
+
+    def run() -> int:
+        import jax
+        import jax.numpy as jnp
+        import numpy as np
+
+        from experiments import bench
+        from lmnav import loop
+
+        names = [v for v in args.variants.split(",") if v]
+        unknown = [v for v in names if v not in VARIANTS]
+        if unknown:
+            fail(f"--variants: unknown {unknown} (have: {', '.join(VARIANTS)})")
+        unrolls = [int(u) for u in args.unroll.split(",") if u]
+        cfg = bench._bench_cfg(args.experiment, parse_sets(args.set), args.steps * (args.rounds + 2) + args.profile_steps)
+        static, params, keys = bench._lanes_batch(cfg, args.lanes)
+        body = bench._body(static, args.physics)
+        k = jnp.asarray(args.steps, jnp.int32)
+        pairs, s0 = {}, None
+        for u in unrolls:
+            vinit, chunk, _ = loop.make_batch(static, body, unroll=u)
+            if s0 is None:
+                s0 = jax.block_until_ready(jax.jit(vinit)(keys, params))
+            t = time.perf_counter()
+            lowered = jax.jit(chunk).lower(s0, params, k)
+            lower_s = time.perf_counter() - t
+            for v in names:
+                t = time.perf_counter()
+                c = _compile(lowered, v)
+                rec = dict(variant=v, unroll=u, lower_s=lower_s, compile_s=time.perf_counter() - t, run_s=[])
+                rec.update(_fusions(c))
+                if args.dump:
+                    os.makedirs(args.dump, exist_ok=True)
+                    with open(os.path.join(args.dump, f"{args.experiment}_{args.physics}_{v}_u{u}.hlo.txt"), "w") as f:
+                        f.write(c.as_text())
+                pairs[(v, u)] = (c, rec)
+                print(f"  compiled {v} unroll {u}: {rec['compile_s']:.1f} s, {rec['fusions']} fusions",
+                      file=sys.stderr, flush=True)
+        ref = None
+        for r in range(args.rounds + 1):  # round 0: warm-up (first call, allocations)
+            for key, (c, rec) in pairs.items():
+                t = time.perf_counter()
+                s1 = jax.block_until_ready(c(s0, params, k))
+                dt = time.perf_counter() - t
+                if r == 0:
+                    leaves = [np.asarray(x) for x in jax.tree_util.tree_leaves(s1)]
+                    if ref is None:
+                        ref = leaves
+                    rec["same_state"] = all(np.array_equal(a, b, equal_nan=True) for a, b in zip(ref, leaves))
+                    rec["steps_advanced"] = int(np.asarray(s1.task.total_steps - s0.task.total_steps).max())
+                    rec["trial_starts"] = int(np.asarray(s1.task.epoch - s0.task.epoch).sum())
+                else:
+                    rec["run_s"].append(dt)
+        out = dict(experiment=args.experiment, physics=args.physics, lanes=args.lanes, steps=args.steps,
+                   env=bench._env(), xla_flags=os.environ.get("XLA_FLAGS", ""), pairs=[])
+        for (c, rec) in pairs.values():
+            rec["us_per_step"] = min(rec["run_s"]) / args.steps * 1e6
+            rec["us_per_step_median"] = float(np.median(rec["run_s"])) / args.steps * 1e6
+            out["pairs"].append(rec)
+        out["profiles"] = []
+        for spec in [x for x in (args.profile or "").split(",") if x]:
+            v, _, u = spec.partition(":")
+            u = int(u or unrolls[0])
+            vinit, chunk, _ = loop.make_batch(static, body, unroll=u)
+            kp = jnp.asarray(args.profile_steps, jnp.int32)
+            c = _compile(jax.jit(chunk).lower(s0, params, kp), v, profiling=True)
+            jax.block_until_ready(c(s0, params, kp))
+            outdir = os.path.join("/tmp", f"trace_{v}_u{u}_{os.getpid()}")
+            out["profiles"].append(dict(variant=v, unroll=u, steps=args.profile_steps,
+                                        **_profile(c, s0, params, kp, args.profile_steps, outdir)))
+        print(f"\n== {args.experiment} ({args.physics}), {args.lanes} lanes, {args.steps} steps, on "
+              f"{out['env']['device_kind']}; load {out['env'].get('loadavg')}")
+        print(f"{'variant':>16} {'unroll':>6} {'us/step':>9} {'median':>9} {'fusions':>7} {'whiles':>6} "
+              f"{'conds':>5} {'compile s':>9} same")
+        for r in out["pairs"]:
+            print(f"{r['variant']:>16} {r['unroll']:>6} {r['us_per_step']:>9.1f} {r['us_per_step_median']:>9.1f} "
+                  f"{r['fusions']:>7} {r['whiles']:>6} {r['conditionals']:>5} {r['compile_s']:>9.1f} {r['same_state']}")
+        for prof in out["profiles"]:
+            for pl in prof.get("planes", []):
+                print(f"profile {prof['variant']}:{prof['unroll']} {pl['plane']} / {pl['line']}: "
+                      f"{pl['events_per_step']:.1f} events/step, busy {pl['busy_us_per_step']:.1f} us/step, span "
+                      f"{pl['span_us_per_step']:.1f} us/step, gap median {pl['gap_median_us']} us, p90 {pl['gap_p90_us']}")
+                for t in pl["top"][:12]:
+                    print(f"    {t['per_step']:6.2f}/step {t['us_per_step']:8.2f} us/step  {t['name']}")
+        write_json_report(args.json, out)
+        return 0
+
+    return run_guarded(run)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
