@@ -140,7 +140,7 @@ def main(argv=None) -> int:
         static, params, keys = bench._lanes_batch(cfg, args.lanes)
         body = bench._body(static, args.physics)
         k = jnp.asarray(args.steps, jnp.int32)
-        pairs, s0 = {}, None
+        pairs, s0, out_err = {}, None, []
         for u in unrolls:
             vinit, chunk, _ = loop.make_batch(static, body, unroll=u)
             if s0 is None:
@@ -150,7 +150,12 @@ def main(argv=None) -> int:
             lower_s = time.perf_counter() - t
             for v in names:
                 t = time.perf_counter()
-                c = _compile(lowered, v)
+                try:
+                    c = _compile(lowered, v)
+                except Exception as e:  # an option this jaxlib does not know: report, go on
+                    print(f"  {v} unroll {u}: compile failed: {' '.join(str(e).split())[:300]}", file=sys.stderr)
+                    out_err.append(dict(variant=v, unroll=u, error=" ".join(str(e).split())[:600]))
+                    continue
                 rec = dict(variant=v, unroll=u, lower_s=lower_s, compile_s=time.perf_counter() - t, run_s=[])
                 rec.update(_fusions(c))
                 if args.dump:
@@ -176,7 +181,8 @@ def main(argv=None) -> int:
                 else:
                     rec["run_s"].append(dt)
         out = dict(experiment=args.experiment, physics=args.physics, lanes=args.lanes, steps=args.steps,
-                   env=bench._env(), xla_flags=os.environ.get("XLA_FLAGS", ""), pairs=[])
+                   env=bench._env(), xla_flags=os.environ.get("XLA_FLAGS", ""), pairs=[],
+                   failed=out_err)
         for (c, rec) in pairs.values():
             rec["us_per_step"] = min(rec["run_s"]) / args.steps * 1e6
             rec["us_per_step_median"] = float(np.median(rec["run_s"])) / args.steps * 1e6
