@@ -35,6 +35,7 @@ VARIANTS = {
     "cb_while_conc": {"xla_gpu_enable_command_buffer": "+WHILE,+CONDITIONAL", "xla_gpu_graph_min_graph_size": 1,
                       "xla_gpu_graph_enable_concurrent_region": True},
     "cpu_plain": None,  # CPU: a plain compile (no lmnav._xla_cpu options)
+    "block": {},  # default options, the step traced scatter-free (loop.SCATTER_WINDOW = False)
 }
 
 
@@ -46,7 +47,7 @@ def _compile(lowered, name: str, profiling: bool = False):
     if jax.default_backend() == "cpu":
         if name == "cpu_plain":
             return lowered.compile()
-        if name != "default":
+        if name not in ("default", "block"):
             raise SystemExit(f"variant {name}: GPU only")
         return _xla_cpu.compile(lowered)
     opts = dict(VARIANTS[name] or {})
@@ -149,9 +150,18 @@ def main(argv=None) -> int:
             lowered = jax.jit(chunk).lower(s0, params, k)
             lower_s = time.perf_counter() - t
             for v in names:
+                if v == "block":
+                    old = loop.SCATTER_WINDOW
+                    loop.SCATTER_WINDOW = False
+                    try:
+                        lowered_v = jax.jit(loop.make_batch(static, body, unroll=u)[1]).lower(s0, params, k)
+                    finally:
+                        loop.SCATTER_WINDOW = old
+                else:
+                    lowered_v = lowered
                 t = time.perf_counter()
                 try:
-                    c = _compile(lowered, v)
+                    c = _compile(lowered_v, v)
                 except Exception as e:  # an option this jaxlib does not know: report, go on
                     print(f"  {v} unroll {u}: compile failed: {' '.join(str(e).split())[:300]}", file=sys.stderr)
                     out_err.append(dict(variant=v, unroll=u, error=" ".join(str(e).split())[:600]))

@@ -194,6 +194,14 @@ def is_done(static: Static, s: LoopState):
     return t.converged | t.diverged | (t.epoch >= static.epoch_cap)
 
 
+# False (default): the feature-window update is a scatter-add and the per-phase extrema a scatter.
+# True: both scatter-free (a block read-add-write, a select): the same values in isolation, but on
+# XLA:CPU the surrounding fusions then round differently (FMA contraction follows the fusion), so
+# the CPU statistics would change in the last bits; read when a step is traced (LMNAV_WINDOW_BLOCK=1,
+# experiments.latency's "block" variant). Measured in docs/benchmarks_latency.md.
+SCATTER_WINDOW = os.environ.get("LMNAV_WINDOW_BLOCK", "") not in ("1", "true", "yes")
+
+
 class _Kernel:
     """The two halves of a control step, shared by the single-lane and the batched loops.
 
@@ -214,6 +222,7 @@ class _Kernel:
         self.n_noise = 2 * static.n_landmarks + len(static.rays.ranges)
         self.windowed = _windowed(static)
         self.plain_sgd = all(o[0] == "sgd" for o in (static.critic_opt, static.actor_opt))
+        self.phases = jnp.arange(static.n_phases)  # (a select at phase ph: no scatter in the step)
 
     def features(self, x, centre0):
         """(idx, phi): the window of non-zero features (exact, fast) or (None, dense phi)."""
@@ -229,10 +238,36 @@ class _Kernel:
         return rbf.lane_sum(w[:, idx] * phi[None, :], axis=-1)
 
     def accumulate(self, pend, idx, inc):
-        """pend (2, N) += inc (2, W or N) at the feature indices."""
+        """pend (2, N) += inc (2, W or N) at the feature indices.
+
+        The window (:func:`rbf.window_features`) is a contiguous block of the grid (3 centres per
+        dimension, starting at the unit ``idx[0]``) plus unit 0, so the update is one block
+        read-add-write and one add at unit 0: the same additions as a scatter-add at the W
+        indices, without the scatter (XLA:CPU expands a scatter into a loop over its W x lanes
+        elements, which was most of a CPU control step).
+        """
         if idx is None:
             return pend + inc
-        return pend.at[:, idx].add(inc)
+        if SCATTER_WINDOW:
+            return pend.at[:, idx].add(inc)
+        shape = self.static.grid.shape
+        blk = tuple(min(3, n) for n in shape)
+        strides = [int(np.prod(shape[d + 1:])) for d in range(len(shape))]
+        start = [jnp.asarray(0, I32)] + [(idx[0] // s) % n for s, n in zip(strides, shape)]
+        g = pend.reshape((pend.shape[0],) + shape)
+        cur = jax.lax.dynamic_slice(g, start, (pend.shape[0],) + blk)
+        nb = int(np.prod(blk))
+        # the barrier keeps the increment's products out of the add's fusion: fused, XLA would
+        # contract them into FMAs and round differently from the scatter-add it replaces
+        inc = jax.lax.optimization_barrier(inc)
+        g = jax.lax.dynamic_update_slice(g, cur + inc[:, :nb].reshape(cur.shape), start)
+        return g.reshape(pend.shape).at[:, 0].add(inc[:, nb])
+
+    def put_phase(self, arr, ph, val):
+        """arr.at[ph].set(val) as a select (no scatter in the step)."""
+        if SCATTER_WINDOW:
+            return arr.at[ph].set(val)
+        return jnp.where(self.phases == ph, val, arr)
 
     def trial_start(self, s: LoopState, p: Params) -> LoopState:
         st, ag, tk = self.static, s.agent, s.task
@@ -390,7 +425,7 @@ class _Kernel:
             w=w, opt_c=opt_c, opt_a=opt_a, pend=pend,
             cand=jnp.where(learn & ~ag.cand_set, ag.x_prev, ag.cand), cand_set=ag.cand_set | learn,
             x_prev=x, phi_prev=phi, idx_prev=ag.idx_prev if idx is None else idx, v_prev=v_t, e_prev=u - a_t, u_prev=u, r_prev=r, phi_expl=phi_expl,
-            vmax=ag.vmax.at[ph].set(vmx), vmin=ag.vmin.at[ph].set(vmn), ico=ico_state, theta_prev=obs.theta)
+            vmax=self.put_phase(ag.vmax, ph, vmx), vmin=self.put_phase(ag.vmin, ph, vmn), ico=ico_state, theta_prev=obs.theta)
         # 11. move, or teleport on failure ------------------------------------------------------
         new_body = _tree_where(failure, body.reset(s.body), body.step(s.body, motor_u, motor_go, p))
         task = tk.replace(

@@ -1,0 +1,38 @@
+"""XLA:GPU settings for lmnav's control loop (speed only), set before JAX starts its backend.
+
+A control step at a small batch is a few dozen tiny kernels; the GPU waits on launches, and
+each iteration of the step's ``lax.while_loop`` copies its predicate to the host. XLA can record
+the loop body, and with the ``WHILE`` / ``CONDITIONAL`` command types the whole loop (CUDA graph
+conditional nodes), into command buffers (CUDA graphs), which launch as one.
+:data:`GPU_FLAGS` are appended to ``XLA_FLAGS`` on import of lmnav unless ``XLA_FLAGS`` already
+names the option (yours win) or ``LMNAV_GPU_FLAGS=0``; ``LMNAV_GPU_FLAGS="--flag=v ..."``
+replaces them. XLA:CPU ignores them. They change how kernels are launched, not what they compute
+(``experiments.latency`` compares the final loop state bit for bit; docs/benchmarks_latency.md).
+"""
+
+from __future__ import annotations
+
+import os
+
+GPU_FLAGS = ("--xla_gpu_enable_command_buffer=+WHILE,+CONDITIONAL", "--xla_gpu_graph_min_graph_size=1")
+
+
+def flags() -> tuple[str, ...]:
+    env = os.environ.get("LMNAV_GPU_FLAGS")
+    if env is None:
+        return GPU_FLAGS
+    if env.strip() in ("0", "", "off", "no", "false"):
+        return ()
+    return tuple(env.split())
+
+
+def apply() -> str:
+    """Append :func:`flags` to ``XLA_FLAGS`` (those it does not already set); returns XLA_FLAGS."""
+    cur = os.environ.get("XLA_FLAGS", "")
+    add = [f for f in flags() if f.split("=", 1)[0] not in cur]
+    if add:
+        os.environ["XLA_FLAGS"] = " ".join([cur] + add).strip()
+    return os.environ.get("XLA_FLAGS", "")
+
+
+apply()
