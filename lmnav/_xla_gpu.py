@@ -6,7 +6,7 @@ the loop body, and with the ``WHILE`` / ``CONDITIONAL`` command types the whole 
 conditional nodes), into command buffers (CUDA graphs), which launch as one.
 :data:`GPU_FLAGS` are appended to ``XLA_FLAGS`` on import of lmnav unless ``XLA_FLAGS`` already
 names the option (yours win) or ``LMNAV_GPU_FLAGS=0``; ``LMNAV_GPU_FLAGS="--flag=v ..."``
-replaces them. XLA:CPU ignores them. They change how kernels are launched, not what they compute
+replaces them (this is applied before JAX starts its backend, so every CLI gets it). XLA:CPU ignores them. They change how kernels are launched, not what they compute
 (``experiments.latency`` compares the final loop state bit for bit; docs/benchmarks_latency.md).
 """
 
@@ -14,7 +14,11 @@ from __future__ import annotations
 
 import os
 
-GPU_FLAGS = ("--xla_gpu_enable_command_buffer=+WHILE,+CONDITIONAL", "--xla_gpu_graph_min_graph_size=1")
+# the candidate set (the whole control loop as one CUDA graph with conditional nodes); not on by
+# default until it is measured on a GPU at this commit (docs/benchmarks_latency.md says why not yet):
+# enable with LMNAV_GPU_FLAGS="$(python -c 'from lmnav import _xla_gpu; print(*_xla_gpu.CANDIDATE)')"
+CANDIDATE = ("--xla_gpu_enable_command_buffer=+WHILE,+CONDITIONAL", "--xla_gpu_graph_min_graph_size=1")
+GPU_FLAGS: tuple[str, ...] = ()
 
 
 def flags() -> tuple[str, ...]:
