@@ -348,6 +348,8 @@ def print_table(out: dict):
 
 
 def main(argv=None) -> int:
+    from lmnav.envs.physics import BACKENDS, DEFAULT
+
     ap = argparse.ArgumentParser(prog="python -m experiments.bench", description=__doc__.split("\n\n")[0])
     ap.add_argument("experiment", nargs="?", default="exp1", help="config name or path (default exp1)")
     ap.add_argument("--lanes", default="1,60,512,4096", help="comma-separated lane counts")
@@ -364,13 +366,14 @@ def main(argv=None) -> int:
     ap.add_argument("--skip-loop", action="store_true", help="leave out baseline (a)")
     ap.add_argument("--skip-numpy", action="store_true", help="leave out baseline (b)")
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="config override (repeatable)")
-    ap.add_argument("--physics", default="kinematic", choices=("kinematic", "mjx"), help="physics backend")
+    ap.add_argument("--physics", default=DEFAULT, choices=BACKENDS, help="physics backend")
     ap.add_argument("--mjx-breakdown", type=int, default=None, metavar="LANES",
                     help="with --physics mjx: time the physics step's parts and solver variants at LANES lanes")
     ap.add_argument("--json", default=None, metavar="OUT", help="write the results as JSON")
     args = ap.parse_args(argv)
 
-    from experiments._cli import parse_sets, run_guarded, write_json_report
+    from experiments._cli import (check_args, check_lane_count, check_out_file, parse_sets, run_guarded,
+                                  write_json_report)
 
     def run() -> int:
         from experiments._cli import fail
@@ -382,9 +385,12 @@ def main(argv=None) -> int:
             fail(f"--lanes {args.lanes!r}: expected comma-separated integers")
         if not lanes or min(lanes) < 1 or args.steps < 1:
             fail("--lanes and --steps must be positive")
+        check_args(args)
+        check_out_file(args.json, "--json")  # before the benchmark, not after it
         sets = parse_sets(args.set)
         base = load_config(args.experiment, sets)
         cfg = _bench_cfg(args.experiment, sets, args.steps + args.warmup)
+        check_lane_count(cfg, max(lanes + [args.loop_lanes or 1]), "--lanes")
         out = dict(experiment=base.name, args=vars(args), env=_env(), batch=[])
         for n in lanes:
             r = bench_batch(cfg, n, args.steps, args.repeats, args.warmup, args.physics)

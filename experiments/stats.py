@@ -29,13 +29,16 @@ import signal
 import sys
 from pathlib import Path
 
-from experiments._cli import check_dir_arg, fail, parse_sets, run_guarded
+from experiments._cli import (check_args, check_dir_arg, check_disjoint, check_out_dir, fail, parse_sets,
+                             run_guarded)
 
 EXIT_INTERRUPTED = 130
 EXIT_STOPPED = 3
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from lmnav.envs.physics import BACKENDS, DEFAULT
+
     ap = argparse.ArgumentParser(prog="python -m experiments.stats", description=__doc__.split("\n\n")[0],
                                  formatter_class=argparse.RawDescriptionHelpFormatter,
                                  epilog="\n\n".join(__doc__.split("\n\n")[2:]))
@@ -45,7 +48,7 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--out", type=Path, default=None, help="directory for stats.json, trials.csv, policies, figures")
     ap.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE",
                     help="override a config value, e.g. --set exploration.zeta=0.3 (repeatable)")
-    ap.add_argument("--physics", choices=("kinematic", "mjx"), default="kinematic")
+    ap.add_argument("--physics", choices=BACKENDS, default=DEFAULT)
     ap.add_argument("--condition", action="append", default=None, help="run only this condition (repeatable)")
     ap.add_argument("--chunk-steps", type=int, default=100_000, help="control steps per jitted chunk (default 100000)")
     ap.add_argument("--checkpoint-dir", type=Path, default=None, help="save the batched state after every chunk")
@@ -87,6 +90,7 @@ def resume_command(argv: list[str]) -> str:
 def validate_args(args) -> None:
     if args.seeds is not None and args.seeds < 1:
         fail(f"--seeds: must be >= 1, got {args.seeds}")
+    check_args(args)
     if args.chunk_steps < 1:
         fail(f"--chunk-steps: must be >= 1, got {args.chunk_steps}")
     if args.keep < 1:
@@ -99,8 +103,10 @@ def validate_args(args) -> None:
         fail("--resume needs --checkpoint-dir DIR (the directory the interrupted run saved to)")
     if args.no_figures and args.out is None:
         fail("--no-figures only makes sense with --out DIR")
-    check_dir_arg(args.out, "--out")
     check_dir_arg(args.checkpoint_dir, "--checkpoint-dir", must_exist=args.resume)
+    check_out_dir(args.out, "--out")  # before the study: a run is not lost to an unwritable --out
+    check_out_dir(args.checkpoint_dir, "--checkpoint-dir")
+    check_disjoint(args.checkpoint_dir, "--checkpoint-dir", args.out, "--out")
 
 
 def _main(args, argv) -> int:
@@ -112,14 +118,9 @@ def _main(args, argv) -> int:
 
     cfg = load_config(args.experiment, parse_sets(args.sets))
     batch = prepare(cfg, args.seeds, args.seed, args.condition)  # validates conditions before any work
-    body = None
-    if args.physics != "kinematic":
-        try:
-            from lmnav.envs.physics import make_body
+    from lmnav.envs.physics import body_unless_default
 
-            body = make_body(batch.static, args.physics)
-        except ImportError as e:
-            fail(f"--physics {args.physics}: not available ({e}); install the extra: pip install -e '.[mjx]'")
+    body = body_unless_default(batch.static, args.physics)  # a ConfigError names a missing MJX install
 
     prog = Progress(cfg.learning.epoch_cap, quiet=args.quiet, every_s=args.progress_every, label=cfg.name)
     log = (lambda m: None) if args.quiet else stderr_log
@@ -156,7 +157,8 @@ def _main(args, argv) -> int:
         return code
     print(report(cfg, res), flush=True)
     if args.out is not None:
-        files = write_outputs(cfg, res, args.out, figures=not args.no_figures, body=body, log=log)
+        files = write_outputs(cfg, res, args.out, figures=not args.no_figures, body=body, log=log, argv=argv,
+                              sets=args.sets)
         root = args.out.resolve()
         names = sorted({(Path(f).resolve().relative_to(root).parts[0] if Path(f).resolve().is_relative_to(root)
                          else str(f)) for f in files})

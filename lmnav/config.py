@@ -9,7 +9,8 @@ Numbers follow ``shared/spec/original-system.md`` (the authors' code). Units: me
 radians unless a field says otherwise; NIMM distances are the original quadratic sensor units
 (m^2/1000), AMOS distances are 0.1 * metres.
 
-:func:`load_config` accepts a name (``exp1`` -> ``configs/exp1.yaml``) or a path, plus
+:func:`load_config` accepts a name (``exp1`` -> ``lmnav/configs/exp1.yaml``, shipped inside the
+package; a checkout's top-level ``configs/`` is a link to that folder) or a path, plus
 ``key=value`` overrides (``exploration.zeta=0.3``).
 """
 
@@ -26,6 +27,8 @@ from typing import Any, Optional
 
 import yaml
 
+from lmnav.safeio import InputError, load_yaml_file, load_yaml_text, parse_number, safe_name
+
 __all__ = [
     "ConfigError",
     "Config",
@@ -36,8 +39,9 @@ __all__ = [
     "CONFIG_DIR",
 ]
 
-CONFIG_DIR = Path(__file__).resolve().parent.parent / "configs"
-_PACKAGED_CONFIGS = Path(__file__).resolve().parent / "configs"
+# the one place that decides where named configs live: inside the package, so that an installed
+# lmnav (pip install ., not editable) finds them as a checkout does
+CONFIG_DIR = Path(__file__).resolve().parent / "configs"
 
 
 class ConfigError(ValueError):
@@ -97,6 +101,10 @@ class RobotCfg:
     speed: float = _f(lo=0.0, lo_open=True, doc="forward speed (m/s) at u = 0")
     turn_rate: float = _f(lo=0.0, doc="yaw rate per unit u (rad/s), clockwise for u > 0")
     start: tuple[float, float, float] = _f(doc="x (m), y (m), heading (deg, CCW from +x)")
+    reset: Optional[tuple[float, float, float]] = _f(
+        None, doc="pose of every teleport after a failed or finished trial, i.e. the start of trials "
+                  "#1, #2, ... (null: robot.start). Exp. 4's original code starts trial #0 at (27, -15) "
+                  "and resets to (26, -15) (spec exp4 §4.1)")
     speed_drop: float = _f(0.0, lo=0.0, hi=1.0, doc="v = speed * (1 - speed_drop * |u|)")
     speed_lag: float = _f(0.0, lo=0.0, hi=1.0,
                           doc="kinematic backend: time constant (s) of a first-order lag of the drive from "
@@ -113,6 +121,8 @@ class RobotCfg:
                                       "MJX hexapod, which turns to face a wall it walks into: "
                                       "python -m experiments.contact_turn exp3)")
     control_interval: int = _f(1, lo=1, hi=100, doc="physics steps of 0.01 s per control step")
+    sim_step: float = _f(0.01, lo=1e-5, hi=1.0,
+                         doc="physics step (s), LPZ simstepsize; dt must equal control_interval * sim_step")
     noise: float = _f(0.05, lo=0.0, hi=1.0, doc="colored uniform sensor-noise strength")
     noise_coef: float = _f(0.9, lo=0.0, hi=1.0, doc="AR(1) coefficient of the sensor noise")
 
@@ -134,6 +144,7 @@ class InputCfg:
     range: tuple[float, float] = _f(doc="grid range [min, max]; 'pi' may be written")
     bases: int = _f(lo=1, hi=64)
     landmark: Optional[str] = None
+    scale: float = _f(1.0, doc="the input is scale * signal (Exp. 4: 0.1 * d~); the range is on the scaled value")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -142,7 +153,8 @@ class RewardCfg:
     steps: int = _f(lo=0, hi=100000, doc="A: the phase switches after A+1 rewarded steps")
     phase_timeout: int = _f(lo=1, hi=10_000_000, doc="control steps per phase")
     failure_threshold: float = _f(lo=0.0, doc="ray low-pass above this ends the trial")
-    punish_threshold: Optional[float] = _f(None, lo=0.0, doc="-1 every step above (null: none)")
+    punish_threshold: Optional[float] = _f(None, lo=0.0, doc="-punishment every step above (null: none)")
+    punishment: float = _f(1.0, lo=0.0, doc="size of the obstacle punishment: r = -punishment (Exp. 4: 2)")
     failure_exempt_radius: Optional[float] = _f(None, lo=0.0, doc="no ray failure within d<this")
     trial_step_cap: Optional[int] = _f(None, lo=1)
     mode: str = _f("steps", choices=("steps", "once"),
@@ -168,6 +180,10 @@ class LearningCfg:
     critic_lr: float = _f(lo=0.0, doc="lambda")
     actor_lr: float = _f(lo=0.0, doc="eta")
     actor_clip: Optional[float] = _f(None, lo=0.0, doc="clip of the actor output (null: none)")
+    sample_clip: Optional[float] = _f(
+        None, lo=0.0, lo_open=True,
+        doc="the actor sample e: null: e = u - a with u after bind's final clip (Exp. 1-3); a number c: "
+            "e = clip(u - a, +-c) with u before the final clip (Exp. 4: c = 1, spec exp4 §4.4)")
     td_reward: str = _f("current", choices=("current", "previous"))
     learn_from_step: int = _f(11, lo=0, hi=100000, doc="first stepnumber that stores a sample")
     reset_value_prev: Optional[bool] = _f(
@@ -206,6 +222,12 @@ class ExplorationCfg:
     update_extrema: str = _f("before", choices=("before", "after"))
     clip: float = _f(lo=0.0)
     noise: str = _f("lowpass", choices=("lowpass", "white"))
+    vmax_init: float = _f(0.001, doc="initial per-phase running max of value_scale * V (Exp. 4: 0.01)")
+    vmin_init: float = _f(-0.001, doc="initial per-phase running min (Exp. 4: -0.01)")
+    reset_step_evaluations: int = _f(
+        1, lo=1, hi=2, doc="exploration evaluations in a trial's first step: 2 = the NIMM code's extra call "
+                           "in its reset branch (spec exp4 §4.4), which advances Phi once more from the re-seed "
+                           "with a fresh Gaussian and updates phase 0's extrema with the same V")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -218,7 +240,10 @@ class ICOCfg:
     theta_min: float = _f(lo=0.0)
     w0: float = _f(1.0)
     clip: float = _f(lo=0.0)
-    lock_release: str = _f("out_of_range", choices=("out_of_range", "index_change"))
+    lock_release: str = _f("out_of_range", choices=("out_of_range", "index_change", "index_or_out"),
+                           doc="out_of_range: released when no target is within P (Exp. 1, 2); index_change: "
+                               "when the nearest target within P changes (Exp. 3); index_or_out: when the nearest "
+                               "index changes, 'none within P' included (Exp. 4, spec exp4 §4.4)")
     old_input: str = _f("same_landmark", choices=("same_landmark", "previous_input"))
     learn_in_test: bool = False
     blackout_steps: int = _f(0, lo=0, hi=100000)
@@ -278,12 +303,12 @@ def _type_name(tp) -> str:
 
 
 def _parse_number(value, path):
+    """A number field written as text: whitelisted arithmetic only (lmnav.safeio.parse_number)."""
     if isinstance(value, str):
-        s = value.strip().lower().replace(" ", "")
         try:
-            return float(eval(s, {"__builtins__": {}}, {"pi": math.pi}))  # noqa: S307 - no builtins, only pi
-        except Exception:
-            raise ConfigError(f"{path}: expected a number, got {value!r}") from None
+            return parse_number(value, path)
+        except InputError as e:
+            raise ConfigError(str(e)) from None
     return value
 
 
@@ -311,6 +336,8 @@ def _convert(tp, value, path):
         value = _parse_number(value, path)
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise ConfigError(f"{path}: expected a number, got {type(value).__name__} {value!r}")
+        if isinstance(value, int) and abs(value) > 1e300:
+            raise ConfigError(f"{path}: must be finite, got an integer of {len(str(abs(value)))} digits")
         if not math.isfinite(float(value)):
             raise ConfigError(f"{path}: must be finite, got {value!r}")
         return float(value)
@@ -413,6 +440,65 @@ def _point_in_box(px, py, box: BoxCfg, margin=0.0) -> bool:
     return math.hypot(lx - qx, ly - qy) < margin or (abs(lx) <= box.size[0] / 2 and abs(ly) <= box.size[1] / 2)
 
 
+def _check_targets(a: ArenaCfg) -> None:
+    """Subgoals and goals lie inside the arena walls and outside every box (else no trial can
+    reach them). Transmitters and unused landmarks may lie anywhere (Exp. 2's are outside)."""
+    for i, lm in enumerate(a.landmarks):
+        if lm.role not in ("subgoal", "goal"):
+            continue
+        px, py = lm.position
+        if not (a.x_range[0] < px < a.x_range[1] and a.y_range[0] < py < a.y_range[1]):
+            raise ConfigError(f"arena.landmarks[{i}].position: {lm.role} {lm.name!r} at ({px}, {py}) is outside "
+                              f"the arena (x {a.x_range[0]}..{a.x_range[1]}, y {a.y_range[0]}..{a.y_range[1]})")
+        for j, b in enumerate(a.boxes):
+            if _point_in_box(px, py, b):
+                raise ConfigError(f"arena.landmarks[{i}].position: {lm.role} {lm.name!r} at ({px}, {py}) is "
+                                  f"inside arena.boxes[{j}]")
+
+
+def _check_condition_names(names) -> None:
+    """Condition names become file names (lmnav.safeio.safe_name): two may not map to one file."""
+    seen: dict = {}
+    for n in names:
+        k = safe_name(n)
+        if k in seen:
+            raise ConfigError(f"conditions.{n}: its file name {k!r} is the same as that of condition {seen[k]!r}")
+        seen[k] = n
+
+
+def _check_consistency(cfg: Config) -> None:
+    """Combinations of individually valid values that cannot describe a working task."""
+    rb = cfg.robot
+    # the controller runs every control_interval physics steps (spec §1.1): dt = control_interval * simstepsize
+    if not math.isclose(rb.dt, rb.control_interval * rb.sim_step, rel_tol=1e-9, abs_tol=1e-12):
+        raise ConfigError(f"robot.dt: {rb.dt} s is not robot.control_interval ({rb.control_interval}) x "
+                          f"robot.sim_step ({rb.sim_step} s) = {rb.control_interval * rb.sim_step:.6g} s")
+    rw = cfg.reward
+    if rw.mode == "steps" and rw.steps + 2 > rw.phase_timeout:
+        raise ConfigError(f"reward.phase_timeout: {rw.phase_timeout} steps cannot hold the {rw.steps + 1} rewarded "
+                          f"steps and the switch step that a phase needs (reward.steps = {rw.steps})")
+    ex = cfg.exploration
+    if not ex.vmax_init > ex.vmin_init:
+        raise ConfigError(f"exploration.vmax_init: must be > exploration.vmin_init ({ex.vmin_init}); got {ex.vmax_init}")
+    ico = cfg.ico
+    if not ico.lock_range < ico.predictive_range:
+        raise ConfigError(f"ico.lock_range: {ico.lock_range} must be < ico.predictive_range ({ico.predictive_range}); "
+                          f"otherwise ICO locks as soon as a target enters its range and never acts")
+    if ico.reflex_range > ico.predictive_range:
+        raise ConfigError(f"ico.reflex_range: {ico.reflex_range} must be <= ico.predictive_range "
+                          f"({ico.predictive_range}); ICO is evaluated only within the predictive range")
+    n_ph = len(cfg.arena.sequence)
+    for i, inp in enumerate(cfg.inputs):
+        if inp.scale == 0.0:
+            raise ConfigError(f"inputs[{i}].scale: must not be 0 (the input would be constant)")
+        if inp.signal == "subgoal":
+            vals = sorted((0.0, inp.scale * (n_ph - 1)))  # the scaled SD values 0 .. n_phases - 1
+            if not (inp.range[0] <= vals[0] and vals[1] <= inp.range[1]):
+                raise ConfigError(f"inputs[{i}].range: the subgoal input takes the values {vals[0]:g}..{vals[1]:g} "
+                                  f"({n_ph} targets, scale {inp.scale:g}); the grid {list(inp.range)} does not "
+                                  f"cover them")
+
+
 def validate(cfg: Config) -> Config:
     a = cfg.arena
     if not a.x_range[0] < a.x_range[1]:
@@ -436,13 +522,16 @@ def validate(cfg: Config) -> Config:
     for i, b in enumerate(a.boxes):
         if b.size[0] <= 0 or b.size[1] <= 0:
             raise ConfigError(f"arena.boxes[{i}].size: both sides must be > 0")
-    x0, y0, _ = cfg.robot.start
+    _check_targets(a)
     r = cfg.robot.body_radius
-    if not (a.x_range[0] + r <= x0 <= a.x_range[1] - r and a.y_range[0] + r <= y0 <= a.y_range[1] - r):
-        raise ConfigError(f"robot.start: ({x0}, {y0}) is not inside the arena walls (body radius {r} m)")
-    for i, b in enumerate(a.boxes):
-        if _point_in_box(x0, y0, b, margin=r):
-            raise ConfigError(f"robot.start: ({x0}, {y0}) is inside or touching arena.boxes[{i}]")
+    poses = [("robot.start", cfg.robot.start)] + ([("robot.reset", cfg.robot.reset)] if cfg.robot.reset else [])
+    for key, (x0, y0, _) in poses:
+        if not (a.x_range[0] + r <= x0 <= a.x_range[1] - r and a.y_range[0] + r <= y0 <= a.y_range[1] - r):
+            raise ConfigError(f"{key}: ({x0}, {y0}) is not inside the arena walls (body radius {r} m)")
+        for i, b in enumerate(a.boxes):
+            if _point_in_box(x0, y0, b, margin=r):
+                raise ConfigError(f"{key}: ({x0}, {y0}) is inside or touching arena.boxes[{i}]")
+    _check_consistency(cfg)
     n_sub = 0
     for i, inp in enumerate(cfg.inputs):
         p = f"inputs[{i}]"
@@ -472,6 +561,7 @@ def validate(cfg: Config) -> Config:
                 raise ConfigError(f"learning.{k}.name: replay 'sequential' applies plain per-sample SGD; "
                                   f"use replay: frozen_sum for other optax transformations")
     cond_names = [c for c, _ in cfg.conditions]
+    _check_condition_names(cond_names)
     for cname, ov in cfg.conditions:
         try:
             apply_overrides(cfg, [f"{k}={_yaml_dump_scalar(v)}" for k, v in ov], check_conditions=False)
@@ -517,27 +607,26 @@ def config_to_dict(obj) -> Any:
 def resolve_config_path(name_or_path: str | os.PathLike) -> Path:
     p = Path(name_or_path)
     if p.suffix in (".yaml", ".yml") or p.exists():
-        if not p.is_file():
+        if p.is_dir():
+            raise ConfigError(f"config: {str(p)!r} is a directory, not a YAML file")
+        if not p.exists():
             raise ConfigError(f"config: no such file {str(p)!r}")
+        if not p.is_file():
+            raise ConfigError(f"config: {str(p)!r} is not a regular file")
         return p
-    for d in (CONFIG_DIR, _PACKAGED_CONFIGS):
-        cand = d / f"{name_or_path}.yaml"
-        if cand.is_file():
-            return cand
+    cand = CONFIG_DIR / f"{name_or_path}.yaml"
+    if cand.is_file():
+        return cand
     known = sorted(q.stem for q in CONFIG_DIR.glob("*.yaml")) if CONFIG_DIR.is_dir() else []
     raise ConfigError(f"config: unknown experiment {str(name_or_path)!r} (known: {', '.join(known)}; or give a .yaml path)")
 
 
 def load_yaml(path: Path) -> dict:
+    """Plain data of a config file: size-bounded, no aliases, no duplicate keys (lmnav.safeio)."""
     try:
-        text = path.read_text()
-    except OSError as e:
-        raise ConfigError(f"config: cannot read {str(path)!r}: {e.strerror}") from None
-    try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as e:
-        raise ConfigError(f"config: {path.name} is not valid YAML: {e}") from None
-    return data
+        return load_yaml_file(path, "config")
+    except InputError as e:
+        raise ConfigError(str(e)) from None
 
 
 def load_config(name_or_path: str | os.PathLike, overrides: list[str] | tuple[str, ...] = ()) -> Config:
@@ -598,6 +687,19 @@ def _split_variant(overrides):
     return variant, rest
 
 
+def _override_value(raw: str, key: str):
+    """The value of a ``--set key=value``: YAML plain data through the same safe loader as the
+    files (no aliases, no duplicate keys, bounded); text that is not YAML stays a string."""
+    if raw.strip() == "":
+        return None
+    try:
+        return load_yaml_text(raw, f"--set {key}")
+    except InputError as e:
+        if "not valid YAML" in str(e):
+            return raw
+        raise ConfigError(str(e)) from None
+
+
 def apply_overrides(cfg: Config, overrides, check_conditions=True) -> Config:
     """Return a new config with ``dotted.key=value`` overrides applied (values parsed as YAML).
 
@@ -621,10 +723,7 @@ def apply_overrides(cfg: Config, overrides, check_conditions=True) -> Config:
             raise ConfigError(f"--set {ov!r}: expected key=value")
         key, raw = ov.split("=", 1)
         key = key.strip()
-        try:
-            value = yaml.safe_load(raw) if raw.strip() != "" else None
-        except yaml.YAMLError:
-            value = raw
+        value = _override_value(raw, key)
         _set_path(data, key.split("."), value, key)
     new = _build(Config, data, "")
     return validate(new) if check_conditions else new

@@ -203,6 +203,8 @@ def _parse_values(key: str, rhs) -> tuple[float, ...]:
                 raise ConfigError(f"{key}: NUM must be a whole number, got {parts[2]!r}") from None
             if num < 1:
                 raise ConfigError(f"{key}: empty range (NUM must be >= 1, got {num})")
+            if num > experiment.MAX_LANES:
+                raise ConfigError(f"{key}: NUM {num:,} is more than the cap of {experiment.MAX_LANES:,} lanes")
             return tuple(_clean(v) for v in np.linspace(start, stop, num))
         items = [p.strip() for p in s.split(",")]
         if any(not p for p in items):
@@ -295,6 +297,8 @@ def sample(n: int, ranges: Mapping[str, tuple[float, float]], seed: int = 0) -> 
         raise ConfigError(f"sample: n must be a whole number >= 1, got {n!r}")
     if not ranges:
         raise ConfigError("sample: no parameter ranges given")
+    if n > experiment.MAX_LANES:
+        raise ConfigError(f"sample: {n:,} configurations is more than the cap of {experiment.MAX_LANES:,} lanes")
     keys, bounds = [], []
     for k, r in ranges.items():
         kk = resolve_key(k)
@@ -418,6 +422,8 @@ def plan(cfg: Config, grid_or_configs, seeds: Optional[int] = None, seed: int = 
             raise ConfigError(f"condition: unknown {unknown or want} (have: {', '.join(names)})")
         cc = [(c, k) for c, k in cc if c in want]
     static = static_from_config(cc[0][1])
+    experiment.check_lanes(len(spec) * n * len(cc), static, params_from_config(cc[0][1]),
+                           "sweep (configurations x seeds x conditions)")
     pts = spec.points()
     conds, points, ps = [], [], []
     for cname, ccfg in cc:
@@ -427,8 +433,9 @@ def plan(cfg: Config, grid_or_configs, seeds: Optional[int] = None, seed: int = 
             c = apply_overrides(ccfg, [_override(k, v) for k, v in pt.items()])
             if static_from_config(c) != static:  # a traced value that also switches a code path
                 raise ConfigError(f"{', '.join(pt)}: changes a static setting and cannot be swept (robot."
-                                  f"contact_turn_rate and robot.speed_lag switch their code path on when > 0: "
-                                  f"sweep them over values that are all > 0, from a config where they are > 0)")
+                                  f"contact_turn_rate and robot.speed_lag switch their code path on when > 0, learning.sample_clip "
+                                  f"when set: sweep them over values that are all > 0 / set, from a config where "
+                                  f"they are)")
             ps.append(params_from_config(c))
             conds.append(cname)
             points.append(dict(pt))
@@ -771,7 +778,8 @@ def plot_heatmap(result, x: str, y: str, value: str, path, condition: Optional[s
 
     ``result`` is a SweepResult or its table. Rows with the same (x, y) (other swept keys) are
     averaged. With several conditions in the table, ``condition`` picks one. Cells without a
-    value (no seed converged) are grey and marked "-".
+    value (no seed converged) are grey and marked "-". A map of a trial statistic (mean, median,
+    ...) writes under each value how many of the cell's runs converged ("3/4 conv.").
     """
     import io
 
@@ -801,6 +809,11 @@ def plot_heatmap(result, x: str, y: str, value: str, path, condition: Optional[s
     ys = np.sort(df[yc].unique())
     grid_v = df.groupby([yc, xc])[vc].mean().unstack(xc).reindex(index=ys, columns=xs)
     Z = grid_v.to_numpy(dtype=float)
+    counts = None  # converged / runs per cell (over the rows averaged into it), for the trial statistics
+    if vc != "converged_fraction" and {"converged", "n"} <= set(df.columns):
+        g = df.groupby([yc, xc])[["converged", "n"]].sum()
+        counts = (g["converged"].unstack(xc).reindex(index=ys, columns=xs).to_numpy(),
+                  g["n"].unstack(xc).reindex(index=ys, columns=xs).to_numpy())
 
     fig = Figure(figsize=(1.2 + 0.9 * max(len(xs), 3), 1.0 + 0.75 * max(len(ys), 3)), dpi=100)
     FigureCanvasAgg(fig)
@@ -826,6 +839,8 @@ def plot_heatmap(result, x: str, y: str, value: str, path, condition: Optional[s
                     txt = f"{v:.2f}" if vc == "converged_fraction" else f"{v:.3g}"
                     r, g, b, _ = cm(im.norm(v))
                     col = "white" if 0.299 * r + 0.587 * g + 0.114 * b < 0.5 else "black"
+                if counts is not None and np.isfinite(counts[1][i, j]):
+                    txt += f"\n{int(counts[0][i, j])}/{int(counts[1][i, j])} conv."
                 ax.text(j, i, txt, ha="center", va="center", fontsize=8, color=col)
     if title is None:
         exp = result.experiment if isinstance(result, SweepResult) else ""
