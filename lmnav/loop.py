@@ -23,6 +23,8 @@ many seeds (and parameter sets) in one call. ``make_chunk`` advances a state by 
 
 from __future__ import annotations
 
+import os
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -172,6 +174,14 @@ def is_done(static: Static, s: LoopState):
     return t.converged | t.diverged | (t.epoch >= static.epoch_cap)
 
 
+# False (default): the feature-window update is a scatter-add and the per-phase extrema a scatter.
+# True: both scatter-free (a block read-add-write, a select): the same values in isolation, but on
+# XLA:CPU the surrounding fusions then round differently (FMA contraction follows the fusion), so
+# the CPU statistics would change in the last bits; read when a step is traced (LMNAV_WINDOW_BLOCK=1,
+# experiments.latency's "block" variant). Measured in docs/benchmarks_latency.md.
+SCATTER_WINDOW = os.environ.get("LMNAV_WINDOW_BLOCK", "") not in ("1", "true", "yes")
+
+
 class _Kernel:
     """The two halves of a control step, shared by the single-lane and the batched loops.
 
@@ -191,6 +201,7 @@ class _Kernel:
         self.n_noise = self.env.n_noise
         self.windowed = _windowed(static)
         self.plain_sgd = all(o[0] == "sgd" for o in (static.critic_opt, static.actor_opt))
+        self.phases = jnp.arange(static.n_phases)  # (a select at phase ph: no scatter in the step)
 
     def features(self, x, centre0):
         """(idx, phi): the window of non-zero features (exact, fast) or (None, dense phi)."""
@@ -206,10 +217,36 @@ class _Kernel:
         return rbf.lane_sum(w[:, idx] * phi[None, :], axis=-1)
 
     def accumulate(self, pend, idx, inc):
-        """pend (2, N) += inc (2, W or N) at the feature indices."""
+        """pend (2, N) += inc (2, W or N) at the feature indices.
+
+        The window (:func:`rbf.window_features`) is a contiguous block of the grid (3 centres per
+        dimension, starting at the unit ``idx[0]``) plus unit 0, so the update is one block
+        read-add-write and one add at unit 0: the same additions as a scatter-add at the W
+        indices, without the scatter (XLA:CPU expands a scatter into a loop over its W x lanes
+        elements, which was most of a CPU control step).
+        """
         if idx is None:
             return pend + inc
-        return pend.at[:, idx].add(inc)
+        if SCATTER_WINDOW:
+            return pend.at[:, idx].add(inc)
+        shape = self.static.grid.shape
+        blk = tuple(min(3, n) for n in shape)
+        strides = [int(np.prod(shape[d + 1:])) for d in range(len(shape))]
+        start = [jnp.asarray(0, I32)] + [(idx[0] // s) % n for s, n in zip(strides, shape)]
+        g = pend.reshape((pend.shape[0],) + shape)
+        cur = jax.lax.dynamic_slice(g, start, (pend.shape[0],) + blk)
+        nb = int(np.prod(blk))
+        # the barrier keeps the increment's products out of the add's fusion: fused, XLA would
+        # contract them into FMAs and round differently from the scatter-add it replaces
+        inc = jax.lax.optimization_barrier(inc)
+        g = jax.lax.dynamic_update_slice(g, cur + inc[:, :nb].reshape(cur.shape), start)
+        return g.reshape(pend.shape).at[:, 0].add(inc[:, nb])
+
+    def put_phase(self, arr, ph, val):
+        """arr.at[ph].set(val) as a select (no scatter in the step)."""
+        if SCATTER_WINDOW:
+            return arr.at[ph].set(val)
+        return jnp.where(self.phases == ph, val, arr)
 
     def trial_start(self, s: LoopState, p: Params) -> LoopState:
         st, ag, tk = self.static, s.agent, s.task
@@ -277,8 +314,17 @@ class _Kernel:
         new = _tree_where(rp, new, s)
         return new.replace(hist=hist)
 
-    def control(self, s: LoopState, p: Params):
+    def control(self, s: LoopState, p: Params, gate=None):
+        """One control step; with ``gate`` (a bool) the step is applied only where it is True.
+
+        A gated-off step leaves the state bitwise unchanged: the weight / increment arrays get
+        -0.0 added at the window's units (x + -0.0 == x for every float x, so the scatter stays
+        in place instead of a select copying 2 x N floats), every other leaf is selected.
+        """
         st, body, env, ag, tk = self.static, self.body, self.env, s.agent, s.task
+
+        def masked(x):
+            return x if gate is None else jnp.where(gate, x, jnp.asarray(-0.0, x.dtype))
         nph, seq = st.n_phases, self.seq
         act = ~is_done(st, s)
         key, k = jax.random.split(s.key)
@@ -336,14 +382,15 @@ class _Kernel:
             # plain SGD: w + lr * inc at the window's units only (the same arithmetic as the
             # optax sgd transformation applied to the dense increment, without touching all N)
             lr = jnp.stack([p.critic_lr, p.actor_lr])[:, None]
-            w = self.accumulate(w, idx_prev, lr * jnp.stack([inc_c, inc_a]))
+            w = self.accumulate(w, idx_prev, masked(lr * jnp.stack([inc_c, inc_a])))
             diverged = diverged | ~(jnp.all(jnp.isfinite(v_t)) & jnp.isfinite(a_t))
         elif st.online:
             inc = self.accumulate(jnp.zeros_like(pend), idx_prev, jnp.stack([inc_c, inc_a]))
             wc2, oc2 = actor.apply_increment(self.tx_c, w[0], opt_c, inc[0])
             wa2, oa2 = actor.apply_increment(self.tx_a, w[1], opt_a, inc[1])
-            w = jnp.where(learn, jnp.stack([wc2, wa2]), w)
-            opt_c, opt_a = _tree_where(learn, oc2, opt_c), _tree_where(learn, oa2, opt_a)
+            apply = learn if gate is None else learn & gate
+            w = jnp.where(apply, jnp.stack([wc2, wa2]), w)
+            opt_c, opt_a = _tree_where(apply, oc2, opt_c), _tree_where(apply, oa2, opt_a)
             diverged = diverged | ~jnp.all(jnp.isfinite(w))
         elif st.sequential_replay:
             # replay this sample now against the shadow weights (== the in-order replay at trial end)
@@ -352,9 +399,9 @@ class _Kernel:
             e_s = ag.u_prev - jnp.clip(sh[1], -p.actor_clip, p.actor_clip)
             inc_s = jnp.stack([p.critic_lr * critic.increment(delta_s, ag.phi_prev, learn),
                                p.actor_lr * jnp.where(gated, e_s, 0.0) * ag.phi_prev])
-            pend = self.accumulate(pend, idx_prev, inc_s)
+            pend = self.accumulate(pend, idx_prev, masked(inc_s))
         else:
-            pend = self.accumulate(pend, idx_prev, jnp.stack([inc_c, inc_a]))
+            pend = self.accumulate(pend, idx_prev, masked(jnp.stack([inc_c, inc_a])))
         # 9. motor command -----------------------------------------------------------------------
         motor_on = ~failure & (stepnumber >= st.motor_hold_steps)
         motor_u = jnp.where(motor_on, u, tk.motor_u)
@@ -364,7 +411,7 @@ class _Kernel:
             w=w, opt_c=opt_c, opt_a=opt_a, pend=pend,
             cand=jnp.where(learn & ~ag.cand_set, ag.x_prev, ag.cand), cand_set=ag.cand_set | learn,
             x_prev=x, phi_prev=phi, idx_prev=ag.idx_prev if idx is None else idx, v_prev=v_t, e_prev=e_t, u_prev=u, r_prev=r, phi_expl=phi_expl,
-            vmax=ag.vmax.at[ph].set(vmx), vmin=ag.vmin.at[ph].set(vmn), ico=ico_state, theta_prev=obs.theta)
+            vmax=self.put_phase(ag.vmax, ph, vmx), vmin=self.put_phase(ag.vmin, ph, vmn), ico=ico_state, theta_prev=obs.theta)
         # 11. move, or teleport on failure (the environment) -------------------------------------
         new_body = env.move(s.body, motor_u, motor_go, p, teleport=failure)
         task = tk.replace(
@@ -375,10 +422,13 @@ class _Kernel:
         new = LoopState(key=key, body=new_body, sensors=sens, agent=agent, task=task, hist=s.hist)
         metrics = dict(u=u, a=a_t, v=v_t, eps=eps, ico=ico_out, r=r, delta=delta, m=m, x=x,
                        pose=jnp.stack(body.pose(s.body)), failure=failure, learn=learn, ico_learned=ico_learned)
+        if gate is not None:  # w, pend: gated above (in place); hist: untouched by a control step
+            new = _tree_where(gate, new, s)
+            new = new.replace(agent=new.agent.replace(w=w, pend=pend, opt_c=opt_c, opt_a=opt_a))
         return new, metrics
 
 
-def _advance(start, control, pending, running, s, p, max_steps):
+def _advance(start, control, pending, running, s, p, max_steps, unroll=1):
     """At most max_steps steps of ``(start where pending, then control)`` while ``running``.
 
     Two nested loops run exactly that sequence of steps: the outer one does the trial-start half
@@ -386,6 +436,12 @@ def _advance(start, control, pending, running, s, p, max_steps):
     their flag), the inner one runs the control steps until some trial ends. Keeping the
     conditional out of the inner loop lets XLA update the weight and increment arrays in place;
     with the conditional in the loop body it copied both (2 x N floats per lane) on every step.
+
+    ``unroll`` > 1 puts that many control steps in one inner iteration (fewer loop-condition
+    round trips, on a GPU one host synchronisation per iteration): steps 2.. of an iteration are
+    gated by the inner condition re-evaluated before each (``control(s, p, ok)`` leaves the state
+    bitwise unchanged where ``ok`` is False), so the sequence of steps, and where the loop stops,
+    is the same as with ``unroll=1``.
     """
 
     def inner_cond(c):
@@ -393,7 +449,11 @@ def _advance(start, control, pending, running, s, p, max_steps):
         return running(st) & (i < max_steps) & ~pending(st)
 
     def inner_body(c):
-        return control(c[0], p)[0], c[1] + 1
+        st, i = control(c[0], p)[0], c[1] + 1
+        for _ in range(unroll - 1):
+            ok = inner_cond((st, i))
+            st, i = control(st, p, ok)[0], i + ok.astype(i.dtype)
+        return st, i
 
     def outer_cond(c):
         return running(c[0]) & (c[1] < max_steps)
@@ -434,13 +494,13 @@ def _unlane(tree):
     return jax.tree_util.tree_map(lambda x: x[0], tree)
 
 
-def make_chunk(static: Static, body=None):
+def make_chunk(static: Static, body=None, unroll: int | None = None):
     """chunk(state, params, max_steps) -> state: at most max_steps steps, stops when done.
 
     The single-seed program is the batched one with one lane, so a single run and the same seed
     in a batch of one are bit-identical.
     """
-    _, bchunk, _ = make_batch(static, body)
+    _, bchunk, _ = make_batch(static, body, unroll=unroll)
 
     def chunk(s: LoopState, p: Params, max_steps):
         return _unlane(bchunk(_lane(s), _lane(p), max_steps))
@@ -448,7 +508,19 @@ def make_chunk(static: Static, body=None):
     return chunk
 
 
-def make_batch(static: Static, body=None, record_weights: bool = False):
+def default_unroll() -> int:
+    """Control steps per inner loop iteration: ``LMNAV_UNROLL`` if set, else 1 on the CPU (no
+    per-iteration synchronisation there) and :data:`GPU_UNROLL` off it."""
+    env = os.environ.get("LMNAV_UNROLL", "").strip()
+    if env:
+        return max(1, int(env))
+    return 1 if jax.default_backend() == "cpu" else GPU_UNROLL
+
+
+GPU_UNROLL = 1
+
+
+def make_batch(static: Static, body=None, record_weights: bool = False, unroll: int | None = None):
     """Batched runner over a leading lane axis (seeds x parameter sets), without per-lane loops.
 
     Returns (init, chunk, run):
@@ -461,7 +533,13 @@ def make_batch(static: Static, body=None, record_weights: bool = False):
     """
     body = body or make_body(static)
     k = _Kernel(static, body)
-    vstart, vcontrol = jax.vmap(k.trial_start), jax.vmap(k.control)
+    unroll = default_unroll() if unroll is None else int(unroll)
+    vstart = jax.vmap(k.trial_start)
+
+    def vcontrol(s, p, gate=None):
+        if gate is None:
+            return jax.vmap(k.control)(s, p)
+        return jax.vmap(k.control, in_axes=(0, 0, None))(s, p, gate)
 
     vinit = jax.vmap(lambda k, p: init_state(static, body, k, p, record_weights))
 
@@ -472,7 +550,7 @@ def make_batch(static: Static, body=None, record_weights: bool = False):
         return jnp.any(s.task.reset_pending & ~is_done(static, s))
 
     def chunk(s, p, max_steps):
-        return _advance(vstart, vcontrol, pending, running, s, p, max_steps)
+        return _advance(vstart, vcontrol, pending, running, s, p, max_steps, unroll)
 
     def run(keys, p):
         return chunk(vinit(keys, p), p, jnp.asarray(_NO_LIMIT, I32))
@@ -480,12 +558,12 @@ def make_batch(static: Static, body=None, record_weights: bool = False):
     return vinit, chunk, run
 
 
-def make_run(static: Static, body=None, record_weights: bool = False):
+def make_run(static: Static, body=None, record_weights: bool = False, unroll: int | None = None):
     """run(key, params) -> final LoopState: the whole learning run of one seed (jit/vmap-able).
 
     A batch of one lane of :func:`make_batch` (bit-identical to that seed run in a batch of one).
     """
-    _, _, brun = make_batch(static, body, record_weights)
+    _, _, brun = make_batch(static, body, record_weights, unroll)
 
     def run(key, p: Params):
         return _unlane(brun(key[None], _lane(p)))
