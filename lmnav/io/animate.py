@@ -242,7 +242,7 @@ def render_model(xml: str):
     sun.type = mujoco.mjtLightType.mjLIGHT_DIRECTIONAL
     sun.pos, sun.dir = [0.0, 0.0, 50.0], [0.3, 0.2, -1.0]
     sun.diffuse, sun.ambient, sun.specular = [0.75, 0.75, 0.75], [0.25, 0.25, 0.25], [0.1, 0.1, 0.1]
-    sun.castshadow = True
+    sun.castshadow = False  # OSMesa shadow maps speckle the far walls
     m = spec.compile()
     m.vis.headlight.diffuse[:] = [0.35, 0.35, 0.35]
     m.vis.headlight.ambient[:] = [0.15, 0.15, 0.15]
