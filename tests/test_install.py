@@ -102,7 +102,9 @@ def test_installed_wheel_runs_from_another_folder(tmp_path):
     assert Path(lm_file).resolve().is_relative_to(Path(purelib).resolve()), lm_file  # not the checkout
     assert Path(exp_file).resolve().is_relative_to(Path(purelib).resolve()), exp_file
     assert names.split()[0] == "exp1" and asset == "True"
-    assert known == "['exp1', 'exp2', 'exp3']"
+    shipped = sorted(p.stem for p in (ROOT / "lmnav" / "configs").glob("*.yaml"))
+    assert {"exp1", "exp2", "exp3", "exp4"} <= set(shipped)
+    assert known == str(shipped)  # every config of the source tree is in the wheel
 
     run = subprocess.run([str(py), "-m", "experiments.stats", "exp1", "--seeds", "1", "--set",
                           "learning.epoch_cap=2", "--quiet"], cwd=elsewhere, env=env, capture_output=True,
