@@ -36,7 +36,13 @@ VARIANTS = {
                       "xla_gpu_graph_enable_concurrent_region": True},
     "cpu_plain": None,  # CPU: a plain compile (no lmnav._xla_cpu options)
     "block": {},  # default options, the step traced scatter-free (loop.SCATTER_WINDOW = False)
+    # CPU: lmnav._xla_cpu's options plus one more (thunk scheduling / threading levers)
+    "cpu_eigen1": {"xla_cpu_multi_thread_eigen": False},
+    "cpu_noconc": {"xla_cpu_enable_concurrency_optimized_scheduler": False},
+    "cpu_nounroll": {"xla_cpu_disable_loop_unrolling": True},
+    "cpu_smallwhile": {"xla_cpu_small_while_loop_byte_threshold": 1 << 20},
 }
+CPU_ONLY = ("cpu_eigen1", "cpu_noconc", "cpu_nounroll", "cpu_smallwhile")
 
 
 def _compile(lowered, name: str, profiling: bool = False):
@@ -47,9 +53,13 @@ def _compile(lowered, name: str, profiling: bool = False):
     if jax.default_backend() == "cpu":
         if name == "cpu_plain":
             return lowered.compile()
+        if name in CPU_ONLY:
+            return lowered.compile(compiler_options={**_xla_cpu.CPU_COMPILE_OPTIONS, **VARIANTS[name]})
         if name not in ("default", "block"):
             raise SystemExit(f"variant {name}: GPU only")
         return _xla_cpu.compile(lowered)
+    if name in CPU_ONLY:
+        raise SystemExit(f"variant {name}: CPU only")
     opts = dict(VARIANTS[name] or {})
     if profiling and opts:
         opts["xla_enable_command_buffers_during_profiling"] = True
