@@ -35,7 +35,7 @@ VARIANTS = {
     "cb_while_conc": {"xla_gpu_enable_command_buffer": "+WHILE,+CONDITIONAL", "xla_gpu_graph_min_graph_size": 1,
                       "xla_gpu_graph_enable_concurrent_region": True},
     "cpu_plain": None,  # CPU: a plain compile (no lmnav._xla_cpu options)
-    "block": {},  # default options, the step traced scatter-free (loop.SCATTER_WINDOW = False)
+    "block": {},  # default options, the step traced scatter-free (lmnav.learner.agent.SCATTER_WINDOW = False)
     # CPU: lmnav._xla_cpu's options plus one more (thunk scheduling / threading levers)
     "cpu_eigen1": {"xla_cpu_multi_thread_eigen": False},
     "cpu_noconc": {"xla_cpu_enable_concurrency_optimized_scheduler": False},
@@ -161,12 +161,14 @@ def main(argv=None) -> int:
             lower_s = time.perf_counter() - t
             for v in names:
                 if v == "block":
-                    old = loop.SCATTER_WINDOW
-                    loop.SCATTER_WINDOW = False
+                    from lmnav.learner import agent as agent_mod
+
+                    old = agent_mod.SCATTER_WINDOW
+                    agent_mod.SCATTER_WINDOW = False
                     try:
                         lowered_v = jax.jit(loop.make_batch(static, body, unroll=u)[1]).lower(s0, params, k)
                     finally:
-                        loop.SCATTER_WINDOW = old
+                        agent_mod.SCATTER_WINDOW = old
                 else:
                     lowered_v = lowered
                 t = time.perf_counter()

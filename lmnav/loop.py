@@ -1,106 +1,39 @@
-"""Algorithm 2 as the authors' code runs it: one control step, and the run until convergence.
+"""Algorithm 2 as the authors' code runs it: the environment (lmnav.envs.nav) and the agent
+(lmnav.learner.agent) composed into one control step and scheduled until convergence.
 
 ``make_step(static, body)`` -> ``step(state, params) -> (state, metrics)`` is one pure, jittable
-control step over (robot, sensors, agent, task) following spec §1.5 step by step:
-
- 1. sense (noise, bearings, distances, ray side sums, low-passes)
- 2. build the RL input x_t = [..., SD]; count the phase step
- 4. if the previous step ended a trial: test-trial bookkeeping, batch weight update through the
-    optax transformations, per-trial resets
- 3. failure test (after the resets, so that a fresh trial never inherits the last one's flags)
- 5. reward: subgoal counter / phase switch, obstacle punishment
- 6. ICO unit
- 7. V_t, a_t; exploration eps_t from V_{t-1}; Algorithm 1 (bind) -> u_t
- 8. learning sample (x_{t-1}, delta_t, delta'_t, e_{t-1}) accumulated into the pending increments
- 9-11. motor command (held for the first steps of a trial, zero after the final goal), store
-    x_{t-1}, e, V_{t-1}; on failure teleport to the start pose and flag the reset
+control step following spec §1.5: 1. sense, 2. the RL input x_t = [..., SD] (the environment);
+4. if the previous step ended a trial, the agent's end of trial (batch update through the optax
+transformations, resets) and the schedule's (lmnav.schedule: test-trial flags, convergence,
+history); 3. failure and 5. reward (the environment); 6.-8., 10. ICO, V_t and a_t, eps_t, bind
+-> u_t, the learning sample, the memory of the step (the agent); 9. the motor command (held for
+the first steps of a trial, zero after the final goal); 11. move, or teleport on failure.
 
 ``make_run(static, body)`` -> ``run(key, params) -> LoopState`` loops ``step`` in a
 ``lax.while_loop`` until convergence, the epoch cap or divergence; ``jax.vmap(run)`` evaluates
 many seeds (and parameter sets) in one call. ``make_chunk`` advances a state by at most K steps
-(for progress bars and checkpoints) with the same per-seed results.
+(for progress bars and checkpoints) with the same per-seed results; ``make_batch`` is the
+batched runner they are built on.
 """
 
 from __future__ import annotations
-
-import os
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
-from lmnav import rbf
+from lmnav import rbf, schedule
 from lmnav.envs import sensors as sensors_mod
-from lmnav.envs.nav import NavEnv, build_input
+from lmnav.envs.nav import NavEnv, build_input  # noqa: F401  (loop.build_input: re-exported)
 from lmnav.envs.physics import make_body
-from lmnav.learner import actor, critic, exploration, ico as ico_mod, policy
+from lmnav.learner.agent import SCATTER_WINDOW, Agent, AgentState, Percept, Schedule, tree_where  # noqa: F401
+from lmnav.nested_loop import GPU_UNROLL, advance, default_unroll  # noqa: F401  (re-exported)
 from lmnav.params import Params, Static
+from lmnav.schedule import History, TaskState
 
 F32 = jnp.float32
 I32 = jnp.int32
-
-
-def _tree_where(c, a, b):
-    return jax.tree_util.tree_map(lambda x, y: jnp.where(c, x, y), a, b)
-
-
-@struct.dataclass
-class AgentState:
-    w: jnp.ndarray  # (2, N): row 0 critic V, row 1 actor a
-    opt_c: object  # optax state of the critic transformation
-    opt_a: object  # optax state of the actor transformation
-    pend: jnp.ndarray  # (2, N) batch mode: increments of the current trial (frozen_sum) or the
-    #                    shadow weights receiving the in-order replay (sequential); unused online
-    centre0: jnp.ndarray  # (D,) centre of unit 0 (overwritten once: library quirk)
-    cand: jnp.ndarray  # (D,) input of the first stored sample
-    cand_set: jnp.ndarray  # bool
-    x_prev: jnp.ndarray  # (D,)
-    phi_prev: jnp.ndarray  # features of x_prev: (N,) dense, or (W,) values at idx_prev
-    idx_prev: jnp.ndarray  # (W,) int32 unit indices of phi_prev (window mode), (0,) dense
-    v_prev: jnp.ndarray
-    e_prev: jnp.ndarray
-    u_prev: jnp.ndarray  # u_{t-1}: the action taken (the actor's target in sequential replay)
-    r_prev: jnp.ndarray
-    phi_expl: jnp.ndarray  # exploration low-pass state Phi
-    vmax: jnp.ndarray  # (n_phases,)
-    vmin: jnp.ndarray  # (n_phases,)
-    ico: ico_mod.ICOState
-    theta_prev: jnp.ndarray  # (n_landmarks,) previous step's theta~
-
-
-@struct.dataclass
-class TaskState:
-    sd: jnp.ndarray  # current subgoal index (the SD input)
-    counter: jnp.ndarray  # rewarded steps in the current phase
-    phase_steps: jnp.ndarray
-    stepnumber: jnp.ndarray  # steps since the trial started
-    epoch: jnp.ndarray  # E: trials ended so far (+ first_epoch)
-    explore_on: jnp.ndarray  # (n_phases,) bool
-    final: jnp.ndarray  # final goal reached in this trial
-    reset_pending: jnp.ndarray  # the previous step ended the trial
-    motor_u: jnp.ndarray  # steering command applied to the body
-    motor_go: jnp.ndarray  # 1: motors on, 0: stopped
-    converged: jnp.ndarray
-    trials: jnp.ndarray  # "Epochs Number" at convergence, -1 if none
-    diverged: jnp.ndarray
-    total_steps: jnp.ndarray  # control steps simulated (all trials)
-    trial_gated: jnp.ndarray  # CACLA-gated samples in the current trial
-    trial_samples: jnp.ndarray  # stored samples in the current trial
-    above: jnp.ndarray  # a ray low-pass was above the punishment threshold on the last step
-
-
-@struct.dataclass
-class History:
-    """Per-trial summaries (index = trial number E - first_epoch), written at each trial end."""
-
-    steps: jnp.ndarray  # (cap,) control steps of the trial
-    reached: jnp.ndarray  # (cap,) phases completed (n_phases = final goal)
-    test: jnp.ndarray  # (cap,) bool, test trial
-    w1: jnp.ndarray  # (cap,) ICO weight after the trial
-    wa_absmax: jnp.ndarray  # (cap,) max |w_A| after the trial's update
-    gated: jnp.ndarray  # (cap,) fraction of stored samples with delta' > 0
-    wa: jnp.ndarray  # (cap, N) or (cap, 0): actor weights after each trial (trace runs only)
 
 
 @struct.dataclass
@@ -113,60 +46,12 @@ class LoopState:
     hist: History
 
 
-def _optimizers(static: Static):
-    name_c, m_c, b1_c, b2_c, eps_c = static.critic_opt
-    name_a, m_a, b1_a, b2_a, eps_a = static.actor_opt
-    return (actor.make_optimizer(name_c, m_c, b1_c, b2_c, eps_c), actor.make_optimizer(name_a, m_a, b1_a, b2_a, eps_a))
-
-
 def init_state(static: Static, body, key, params: Params, record_weights: bool = False) -> LoopState:
-    n, dims, nph, nl = static.grid.size, static.grid.dims, static.n_phases, static.n_landmarks
-    tx_c, tx_a = _optimizers(static)
     k_body, k_phi, key = jax.random.split(key, 3)
-    w = jnp.zeros((2, n), F32)
-    vmax, vmin = exploration.init_extrema(nph, vmax=params.vmax_init, vmin=params.vmin_init)
-    cap = static.epoch_cap
-    agent = AgentState(
-        w=w,
-        opt_c=actor.init_opt_state(tx_c, w[0], params.critic_lr),
-        opt_a=actor.init_opt_state(tx_a, w[1], params.actor_lr),
-        pend=jnp.zeros((2, n), F32),
-        centre0=jnp.asarray(static.grid.centre_of(0)),
-        cand=jnp.zeros((dims,), F32),
-        cand_set=jnp.zeros((), bool),
-        x_prev=jnp.zeros((dims,), F32),
-        phi_prev=jnp.zeros((rbf.window_size(static.grid) if _windowed(static) else n,), F32),
-        idx_prev=jnp.zeros((rbf.window_size(static.grid) if _windowed(static) else 0,), I32),
-        v_prev=jnp.zeros((), F32),
-        e_prev=jnp.zeros((), F32),
-        u_prev=jnp.zeros((), F32),
-        r_prev=jnp.zeros((), F32),
-        phi_expl=params.s0 * exploration.gaussian12(k_phi),
-        vmax=vmax,
-        vmin=vmin,
-        ico=ico_mod.init(),
-        theta_prev=jnp.zeros((nl,), F32),
-    )
-    z = jnp.zeros((), I32)
-    task = TaskState(
-        sd=z, counter=z, phase_steps=z, stepnumber=z, epoch=jnp.asarray(static.first_epoch, I32),
-        explore_on=jnp.ones((nph,), bool), final=jnp.zeros((), bool), reset_pending=jnp.zeros((), bool),
-        motor_u=jnp.zeros((), F32), motor_go=jnp.zeros((), F32), converged=jnp.zeros((), bool),
-        trials=jnp.asarray(-1, I32), diverged=jnp.zeros((), bool), total_steps=z,
-        trial_gated=z, trial_samples=z, above=jnp.zeros((), bool),
-    )
-    hist = History(
-        steps=jnp.zeros((cap,), I32), reached=jnp.zeros((cap,), I32), test=jnp.zeros((cap,), bool),
-        w1=jnp.zeros((cap,), F32), wa_absmax=jnp.zeros((cap,), F32), gated=jnp.zeros((cap,), F32),
-        wa=jnp.zeros((cap, n if record_weights else 0), F32),
-    )
-    nr = len(static.rays.ranges)
-    sens = sensors_mod.init(nl, nr, len(static.rays.groups))
+    agent = Agent(static).init(k_phi, params)
+    task, hist = schedule.init(static, static.grid.size, record_weights)
+    sens = sensors_mod.init(static.n_landmarks, len(static.rays.ranges), len(static.rays.groups))
     return LoopState(key=key, body=body.init(k_body), sensors=sens, agent=agent, task=task, hist=hist)
-
-
-def _windowed(static: Static) -> bool:
-    return rbf.window_supported(static.grid)
 
 
 def is_done(static: Static, s: LoopState):
@@ -174,144 +59,33 @@ def is_done(static: Static, s: LoopState):
     return t.converged | t.diverged | (t.epoch >= static.epoch_cap)
 
 
-# False (default): the feature-window update is a scatter-add and the per-phase extrema a scatter.
-# True: both scatter-free (a block read-add-write, a select): the same values in isolation, but on
-# XLA:CPU the surrounding fusions then round differently (FMA contraction follows the fusion), so
-# the CPU statistics would change in the last bits; read when a step is traced (LMNAV_WINDOW_BLOCK=1,
-# experiments.latency's "block" variant). Measured in docs/benchmarks_latency.md.
-SCATTER_WINDOW = os.environ.get("LMNAV_WINDOW_BLOCK", "") not in ("1", "true", "yes")
-
-
 class _Kernel:
-    """The two halves of a control step, shared by the single-lane and the batched loops.
+    """The two halves of a control step, shared by the single-lane and the batched loops: the
+    environment (:class:`lmnav.envs.nav.NavEnv`) and the agent (:class:`lmnav.learner.agent.Agent`)
+    composed and scheduled.
 
-    trial_start(s, p): bookkeeping of the trial that just ended (test-trial flags, convergence,
-      epoch), the batch weight update, the history record, per-trial resets; applied where
-      ``reset_pending`` (a no-op elsewhere). Trials end rarely, so the batched loop runs it only
-      when some lane needs it.
+    trial_start(s, p): where ``reset_pending`` (a no-op elsewhere), the end of the trial that just
+      ended: the agent's (batch weight update, resets) and the schedule's (history record,
+      test-trial flags, convergence, epoch, counters). Trials end rarely, so the batched loop
+      runs it only when some lane needs it.
     control(s, p) -> (s, metrics): sensing to motion, every step.
     """
 
     def __init__(self, static: Static, body):
         self.static, self.body = static, body
         self.env = NavEnv(static, body)  # sense / judge / move: the environment's half of a step
-        self.tx_c, self.tx_a = _optimizers(static)
-        self.seq = jnp.asarray(np.array(static.seq), I32)
+        self.agent = Agent(static)  # the learner's half
         self.reset_mask = jnp.asarray(static.bearing_reset)
         self.n_noise = self.env.n_noise
-        self.windowed = _windowed(static)
-        self.plain_sgd = all(o[0] == "sgd" for o in (static.critic_opt, static.actor_opt))
-        self.phases = jnp.arange(static.n_phases)  # (a select at phase ph: no scatter in the step)
-
-    def features(self, x, centre0):
-        """(idx, phi): the window of non-zero features (exact, fast) or (None, dense phi)."""
-        c0 = centre0 if self.static.centre_quirk else None
-        if self.windowed:
-            return rbf.window_features(self.static.grid, x, c0)
-        return None, rbf.features(self.static.grid, x, c0)
-
-    def readout(self, w, idx, phi):
-        """(V, a) = w @ phi for w of shape (2, N)."""
-        if idx is None:
-            return w @ phi
-        return rbf.lane_sum(w[:, idx] * phi[None, :], axis=-1)
-
-    def accumulate(self, pend, idx, inc):
-        """pend (2, N) += inc (2, W or N) at the feature indices.
-
-        The window (:func:`rbf.window_features`) is a contiguous block of the grid (3 centres per
-        dimension, starting at the unit ``idx[0]``) plus unit 0, so the update is one block
-        read-add-write and one add at unit 0: the same additions as a scatter-add at the W
-        indices, without the scatter (XLA:CPU expands a scatter into a loop over its W x lanes
-        elements, which was most of a CPU control step).
-        """
-        if idx is None:
-            return pend + inc
-        if SCATTER_WINDOW:
-            return pend.at[:, idx].add(inc)
-        shape = self.static.grid.shape
-        blk = tuple(min(3, n) for n in shape)
-        strides = [int(np.prod(shape[d + 1:])) for d in range(len(shape))]
-        start = [jnp.asarray(0, I32)] + [(idx[0] // s) % n for s, n in zip(strides, shape)]
-        g = pend.reshape((pend.shape[0],) + shape)
-        cur = jax.lax.dynamic_slice(g, start, (pend.shape[0],) + blk)
-        nb = int(np.prod(blk))
-        # the barrier keeps the increment's products out of the add's fusion: fused, XLA would
-        # contract them into FMAs and round differently from the scatter-add it replaces
-        inc = jax.lax.optimization_barrier(inc)
-        g = jax.lax.dynamic_update_slice(g, cur + inc[:, :nb].reshape(cur.shape), start)
-        return g.reshape(pend.shape).at[:, 0].add(inc[:, nb])
-
-    def put_phase(self, arr, ph, val):
-        """arr.at[ph].set(val) as a select (no scatter in the step)."""
-        if SCATTER_WINDOW:
-            return arr.at[ph].set(val)
-        return jnp.where(self.phases == ph, val, arr)
 
     def trial_start(self, s: LoopState, p: Params) -> LoopState:
         st, ag, tk = self.static, s.agent, s.task
-        nph = st.n_phases
         rp = tk.reset_pending & ~is_done(st, s)
-        was_test = (tk.epoch % st.test_every) == 0
-        new_epoch = tk.epoch + 1
-        on_after = jnp.where(tk.final, False, jnp.arange(nph) >= tk.sd)
-        tested = rp & was_test
-        explore_on = jnp.where(tested, on_after, tk.explore_on)
-        conv_now = tested & ~jnp.any(on_after)
-        apply = rp & jnp.asarray(not st.online)
-        if st.skip_first_trial:
-            apply = apply & (tk.epoch != st.first_epoch)
-        if st.sequential_replay:  # the shadow weights already hold the in-order replay
-            w = jnp.where(apply, ag.pend, ag.w)
-            oc, oa = ag.opt_c, ag.opt_a
-        else:
-            wc, oc = actor.apply_increment(self.tx_c, ag.w[0], ag.opt_c, ag.pend[0])
-            wa, oa = actor.apply_increment(self.tx_a, ag.w[1], ag.opt_a, ag.pend[1])
-            w = jnp.where(apply, jnp.stack([wc, wa]), ag.w)
-        centre0 = ag.centre0
-        if st.centre_quirk:
-            centre0 = jnp.where(rp & (tk.epoch == st.first_epoch) & ag.cand_set, ag.cand, centre0)
-        # history of the ended trial
-        hi = jnp.clip(tk.epoch - st.first_epoch, 0, st.epoch_cap - 1)
-        h = s.hist
-
-        def put(arr, val):
-            return arr.at[hi].set(jnp.where(rp, val, arr[hi]))
-
-        gated = tk.trial_gated.astype(F32) / jnp.maximum(tk.trial_samples, 1).astype(F32)
-        hist = History(
-            steps=put(h.steps, tk.stepnumber), reached=put(h.reached, tk.sd), test=put(h.test, was_test),
-            w1=put(h.w1, ag.ico.w1), wa_absmax=put(h.wa_absmax, jnp.max(jnp.abs(w[1]))), gated=put(h.gated, gated),
-            wa=h.wa if h.wa.shape[-1] == 0 else put(h.wa, w[1]))
-        key, k_seed = jax.random.split(s.key)
-        z = jnp.zeros((), I32)
-        v_prev = jnp.zeros((), F32) if st.reset_value_prev else ag.v_prev
-        phi_expl, vmax, vmin = p.s0 * exploration.gaussian12(k_seed), ag.vmax, ag.vmin
-        if st.reset_step_evaluations == 2:
-            # exploration.reset_step_evaluations (Exp. 4): the NIMM reset branch evaluates the
-            # exploration once more after the re-seed, on phase 0 with the same V_{t-1}/100 as the
-            # step's own evaluation: Phi advances one extra step with a fresh Gaussian
-            key, k_extra = jax.random.split(key)
-            _, phi_expl, vmx0, vmn0, _ = exploration.step(
-                phi_expl, exploration.gaussian12(k_extra), p.value_scale * v_prev, vmax[0], vmin[0], p,
-                form=st.expl_form, update_before=st.expl_update_before, white=st.expl_white)
-            vmax, vmin = vmax.at[0].set(vmx0), vmin.at[0].set(vmn0)
-        agent = ag.replace(
-            w=w, opt_c=_tree_where(apply, oc, ag.opt_c), opt_a=_tree_where(apply, oa, ag.opt_a),
-            pend=w if st.sequential_replay else jnp.zeros_like(ag.pend), centre0=centre0,
-            x_prev=jnp.zeros_like(ag.x_prev), u_prev=jnp.zeros((), F32),
-            phi_prev=jnp.zeros_like(ag.phi_prev), e_prev=jnp.zeros((), F32),
-            v_prev=v_prev, r_prev=jnp.zeros((), F32), phi_expl=phi_expl, vmax=vmax, vmin=vmin)
-        task = tk.replace(
-            sd=z, counter=z, phase_steps=z, stepnumber=z, final=jnp.zeros((), bool), above=jnp.zeros((), bool),
-            reset_pending=jnp.zeros((), bool), epoch=new_epoch, explore_on=explore_on,
-            converged=tk.converged | conv_now, trials=jnp.where(conv_now & ~tk.converged, new_epoch, tk.trials),
-            diverged=tk.diverged | ~jnp.all(jnp.isfinite(w)) | ~jnp.isfinite(ag.ico.w1) | ~jnp.isfinite(ag.v_prev),
-            trial_gated=z, trial_samples=z)
-        new = LoopState(key=key, body=s.body, sensors=sensors_mod.reset_trial(s.sensors, self.reset_mask,
-                                                                               st.distance_filter_reset),
-                        agent=agent, task=task, hist=h)
-        new = _tree_where(rp, new, s)
+        agent, key = self.agent.end_trial(ag, s.key, rp, tk.epoch, p)
+        task, hist = schedule.end_trial(st, tk, s.hist, rp, agent.w, ag.ico.w1, ag.v_prev)
+        sens = sensors_mod.reset_trial(s.sensors, self.reset_mask, st.distance_filter_reset)
+        new = LoopState(key=key, body=s.body, sensors=sens, agent=agent, task=task, hist=s.hist)
+        new = tree_where(rp, new, s)
         return new.replace(hist=hist)
 
     def control(self, s: LoopState, p: Params, gate=None):
@@ -321,151 +95,40 @@ class _Kernel:
         -0.0 added at the window's units (x + -0.0 == x for every float x, so the scatter stays
         in place instead of a select copying 2 x N floats), every other leaf is selected.
         """
-        st, body, env, ag, tk = self.static, self.body, self.env, s.agent, s.task
-
-        def masked(x):
-            return x if gate is None else jnp.where(gate, x, jnp.asarray(-0.0, x.dtype))
-        nph, seq = st.n_phases, self.seq
+        st, body, env, tk, nn = self.static, self.body, self.env, s.task, self.n_noise
         act = ~is_done(st, s)
         key, k = jax.random.split(s.key)
-        rnd = jax.random.uniform(k, (self.n_noise + 24,), F32)
-        g = rbf.lane_sum(rnd[self.n_noise:self.n_noise + 12]) - 6.0
-        g_seed = rbf.lane_sum(rnd[self.n_noise + 12:]) - 6.0
-        # 1. sense (the environment: lmnav.envs.nav) ------------------------------------------
-        sens, obs = env.sense(s.sensors, s.body, 2.0 * rnd[:self.n_noise] - 1.0, p)
-        # 2. input ----------------------------------------------------------------------------
+        rnd = jax.random.uniform(k, (nn + 24,), F32)  # sensor noise, the exploration's Gaussians
+        g, g_seed = rbf.lane_sum(rnd[nn:nn + 12]) - 6.0, rbf.lane_sum(rnd[nn + 12:]) - 6.0
+        # 1. sense, 2. input, 3. failure and 5. reward (the environment) --------------------------
+        sens, obs = env.sense(s.sensors, s.body, 2.0 * rnd[:nn] - 1.0, p)
         x = build_input(st, obs, tk.sd)
         stepnumber = tk.stepnumber
-        # 3. failure and 5. reward (the environment) -------------------------------------------
         j = env.judge(p, obs, tk.sd, tk.counter, tk.final, tk.above, tk.phase_steps, stepnumber)
-        failure, rw, phase_steps, d_seq = j.failure, j.reward, j.phase_steps, j.d_seq
-        r, advance, above, sd, counter, final = rw.r, rw.advance, rw.above, rw.sd, rw.counter, rw.final
-        phi_expl = jnp.where(advance, p.s0 * g_seed, ag.phi_expl)
-        ph = jnp.minimum(sd, nph - 1)
-        # 6. ICO ------------------------------------------------------------------------------
-        test = (tk.epoch % st.test_every) == 0
-        evaluate = act
-        if st.ico_blackout > 0:
-            evaluate = evaluate & (stepnumber > st.ico_blackout) & ~failure
-        ico_out, ico_learned, ico_state = ico_mod.step(
-            ag.ico, d_seq, obs.theta[seq], ag.theta_prev[seq], sd, tk.explore_on, test, evaluate, p,
-            sign=st.bearing_sign, lock_release=st.ico_lock_release, old_input=st.ico_old_input,
-            learn_in_test=st.ico_learn_in_test, rule=st.ico_rule, gate=st.ico_learn_gate)
-        # 7. network, exploration, bind ---------------------------------------------------------
-        idx, phi = self.features(x, ag.centre0)
-        out = self.readout(ag.w, idx, phi)
-        v_t = out[0]
-        a_t = jnp.clip(out[1], -p.actor_clip, p.actor_clip)
-        eps, phi_expl, vmx, vmn, m = exploration.step(
-            phi_expl, g, p.value_scale * ag.v_prev, ag.vmax[ph], ag.vmin[ph], p,
-            form=st.expl_form, update_before=st.expl_update_before, white=st.expl_white)
-        u_raw = policy.bind_unclipped(a_t, eps, ico_out, ico_out != 0.0, test, ~tk.explore_on[ph], tk.epoch, p,
-                                      parity=st.parity)
-        u = jnp.clip(u_raw, -p.final_clip, p.final_clip)
-        # the actor sample e_t: u - a (u after the final clip), or (learning.sample_clip, Exp. 4)
-        # clip(u - a, +-c) with u before the final clip
-        e_t = jnp.clip(u_raw - a_t, -p.sample_clip, p.sample_clip) if st.sample_unclipped else u - a_t
-        # 8. learning sample --------------------------------------------------------------------
-        learn = ~failure & (stepnumber >= st.learn_from_step) & act
-        if not st.learn_in_test:
-            learn = learn & ~test
-        if not st.learn_when_explore_off:
-            learn = learn & tk.explore_on[ph]
-        r_td = ag.r_prev if st.td_previous_reward else r
-        delta = critic.td_error(r_td, v_t, ag.v_prev, p.gamma)
-        delta_p = actor.cacla_value(r_td, v_t, ag.v_prev)
-        inc_c = critic.increment(delta, ag.phi_prev, learn)
-        inc_a, gated = actor.increment(delta_p, ag.e_prev, ag.phi_prev, learn)
-        w, opt_c, opt_a, pend, diverged = ag.w, ag.opt_c, ag.opt_a, ag.pend, tk.diverged
-        idx_prev = ag.idx_prev if self.windowed else None
-        if st.online and self.plain_sgd and idx_prev is not None:
-            # plain SGD: w + lr * inc at the window's units only (the same arithmetic as the
-            # optax sgd transformation applied to the dense increment, without touching all N)
-            lr = jnp.stack([p.critic_lr, p.actor_lr])[:, None]
-            w = self.accumulate(w, idx_prev, masked(lr * jnp.stack([inc_c, inc_a])))
-            diverged = diverged | ~(jnp.all(jnp.isfinite(v_t)) & jnp.isfinite(a_t))
-        elif st.online:
-            inc = self.accumulate(jnp.zeros_like(pend), idx_prev, jnp.stack([inc_c, inc_a]))
-            wc2, oc2 = actor.apply_increment(self.tx_c, w[0], opt_c, inc[0])
-            wa2, oa2 = actor.apply_increment(self.tx_a, w[1], opt_a, inc[1])
-            apply = learn if gate is None else learn & gate
-            w = jnp.where(apply, jnp.stack([wc2, wa2]), w)
-            opt_c, opt_a = _tree_where(apply, oc2, opt_c), _tree_where(apply, oa2, opt_a)
-            diverged = diverged | ~jnp.all(jnp.isfinite(w))
-        elif st.sequential_replay:
-            # replay this sample now against the shadow weights (== the in-order replay at trial end)
-            sh = self.readout(pend, idx_prev, ag.phi_prev)
-            delta_s = r_td + p.gamma * v_t - sh[0]  # target r + gamma V_t (frozen) minus the current V
-            e_s = ag.u_prev - jnp.clip(sh[1], -p.actor_clip, p.actor_clip)
-            inc_s = jnp.stack([p.critic_lr * critic.increment(delta_s, ag.phi_prev, learn),
-                               p.actor_lr * jnp.where(gated, e_s, 0.0) * ag.phi_prev])
-            pend = self.accumulate(pend, idx_prev, masked(inc_s))
-        else:
-            pend = self.accumulate(pend, idx_prev, masked(jnp.stack([inc_c, inc_a])))
-        # 9. motor command -----------------------------------------------------------------------
+        failure, rw = j.failure, j.reward
+        # 6.-8., 10. ICO, network, exploration, bind, learning sample (the agent) -----------------
+        pc = Percept(x=x, theta=obs.theta, d_seq=j.d_seq, r=rw.r, advance=rw.advance, sd=rw.sd, failure=failure)
+        sc = Schedule(act=act, stepnumber=stepnumber, epoch=tk.epoch, explore_on=tk.explore_on, diverged=tk.diverged)
+        o, agent = self.agent.step(s.agent, pc, sc, g, g_seed, p, gate)
+        # 9. motor command (held for the first steps of a trial, zero after the final goal) --------
         motor_on = ~failure & (stepnumber >= st.motor_hold_steps)
-        motor_u = jnp.where(motor_on, u, tk.motor_u)
-        motor_go = jnp.where(final, 0.0, jnp.where(motor_on, 1.0, tk.motor_go)).astype(F32)
-        # 10. store for the next step -----------------------------------------------------------
-        agent = ag.replace(
-            w=w, opt_c=opt_c, opt_a=opt_a, pend=pend,
-            cand=jnp.where(learn & ~ag.cand_set, ag.x_prev, ag.cand), cand_set=ag.cand_set | learn,
-            x_prev=x, phi_prev=phi, idx_prev=ag.idx_prev if idx is None else idx, v_prev=v_t, e_prev=e_t, u_prev=u, r_prev=r, phi_expl=phi_expl,
-            vmax=self.put_phase(ag.vmax, ph, vmx), vmin=self.put_phase(ag.vmin, ph, vmn), ico=ico_state, theta_prev=obs.theta)
+        motor_u = jnp.where(motor_on, o.u, tk.motor_u)
+        motor_go = jnp.where(rw.final, 0.0, jnp.where(motor_on, 1.0, tk.motor_go)).astype(F32)
         # 11. move, or teleport on failure (the environment) -------------------------------------
         new_body = env.move(s.body, motor_u, motor_go, p, teleport=failure)
         task = tk.replace(
-            sd=sd, counter=counter, phase_steps=phase_steps, stepnumber=stepnumber + 1, final=final,
-            above=above, reset_pending=failure, motor_u=motor_u, motor_go=motor_go, diverged=diverged,
+            sd=rw.sd, counter=rw.counter, phase_steps=j.phase_steps, stepnumber=stepnumber + 1, final=rw.final,
+            above=rw.above, reset_pending=failure, motor_u=motor_u, motor_go=motor_go, diverged=o.diverged,
             total_steps=tk.total_steps + act.astype(I32),
-            trial_gated=tk.trial_gated + gated.astype(I32), trial_samples=tk.trial_samples + learn.astype(I32))
+            trial_gated=tk.trial_gated + o.gated.astype(I32), trial_samples=tk.trial_samples + o.learn.astype(I32))
         new = LoopState(key=key, body=new_body, sensors=sens, agent=agent, task=task, hist=s.hist)
-        metrics = dict(u=u, a=a_t, v=v_t, eps=eps, ico=ico_out, r=r, delta=delta, m=m, x=x,
-                       pose=jnp.stack(body.pose(s.body)), failure=failure, learn=learn, ico_learned=ico_learned)
-        if gate is not None:  # w, pend: gated above (in place); hist: untouched by a control step
-            new = _tree_where(gate, new, s)
-            new = new.replace(agent=new.agent.replace(w=w, pend=pend, opt_c=opt_c, opt_a=opt_a))
+        metrics = dict(u=o.u, a=o.a, v=o.v, eps=o.eps, ico=o.ico, r=rw.r, delta=o.delta, m=o.m, x=x,
+                       pose=jnp.stack(body.pose(s.body)), failure=failure, learn=o.learn, ico_learned=o.ico_learned)
+        if gate is not None:  # w, pend: gated in place by the agent; hist: untouched by a control step
+            new = tree_where(gate, new, s)
+            a = agent
+            new = new.replace(agent=new.agent.replace(w=a.w, pend=a.pend, opt_c=a.opt_c, opt_a=a.opt_a))
         return new, metrics
-
-
-def _advance(start, control, pending, running, s, p, max_steps, unroll=1):
-    """At most max_steps steps of ``(start where pending, then control)`` while ``running``.
-
-    Two nested loops run exactly that sequence of steps: the outer one does the trial-start half
-    of a step where a trial has just ended (``pending``: running lanes only; finished lanes keep
-    their flag), the inner one runs the control steps until some trial ends. Keeping the
-    conditional out of the inner loop lets XLA update the weight and increment arrays in place;
-    with the conditional in the loop body it copied both (2 x N floats per lane) on every step.
-
-    ``unroll`` > 1 puts that many control steps in one inner iteration (fewer loop-condition
-    round trips, on a GPU one host synchronisation per iteration): steps 2.. of an iteration are
-    gated by the inner condition re-evaluated before each (``control(s, p, ok)`` leaves the state
-    bitwise unchanged where ``ok`` is False), so the sequence of steps, and where the loop stops,
-    is the same as with ``unroll=1``.
-    """
-
-    def inner_cond(c):
-        st, i = c
-        return running(st) & (i < max_steps) & ~pending(st)
-
-    def inner_body(c):
-        st, i = control(c[0], p)[0], c[1] + 1
-        for _ in range(unroll - 1):
-            ok = inner_cond((st, i))
-            st, i = control(st, p, ok)[0], i + ok.astype(i.dtype)
-        return st, i
-
-    def outer_cond(c):
-        return running(c[0]) & (c[1] < max_steps)
-
-    def outer_body(c):
-        st, i = c
-        st = jax.lax.cond(pending(st), start, lambda a, b: a, st, p)
-        # every control step runs in the inner loop's body (one compiled computation), so a
-        # lane's arithmetic does not depend on when other lanes end their trials
-        return jax.lax.while_loop(inner_cond, inner_body, (st, i))
-
-    return jax.lax.while_loop(outer_cond, outer_body, (s, jnp.asarray(0, I32)))[0]
 
 
 _NO_LIMIT = np.iinfo(np.int32).max
@@ -508,18 +171,6 @@ def make_chunk(static: Static, body=None, unroll: int | None = None):
     return chunk
 
 
-def default_unroll() -> int:
-    """Control steps per inner loop iteration: ``LMNAV_UNROLL`` if set, else 1 on the CPU (no
-    per-iteration synchronisation there) and :data:`GPU_UNROLL` off it."""
-    env = os.environ.get("LMNAV_UNROLL", "").strip()
-    if env:
-        return max(1, int(env))
-    return 1 if jax.default_backend() == "cpu" else GPU_UNROLL
-
-
-GPU_UNROLL = 1
-
-
 def make_batch(static: Static, body=None, record_weights: bool = False, unroll: int | None = None):
     """Batched runner over a leading lane axis (seeds x parameter sets), without per-lane loops.
 
@@ -550,7 +201,7 @@ def make_batch(static: Static, body=None, record_weights: bool = False, unroll: 
         return jnp.any(s.task.reset_pending & ~is_done(static, s))
 
     def chunk(s, p, max_steps):
-        return _advance(vstart, vcontrol, pending, running, s, p, max_steps, unroll)
+        return advance(vstart, vcontrol, pending, running, s, p, max_steps, unroll)
 
     def run(keys, p):
         return chunk(vinit(keys, p), p, jnp.asarray(_NO_LIMIT, I32))

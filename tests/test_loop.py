@@ -196,7 +196,7 @@ def test_online_sparse_sgd_equals_dense_optax_path():
     outs = []
     for sparse in (True, False):
         k = loop._Kernel(st, body)
-        k.plain_sgd = sparse
+        k.agent.plain_sgd = sparse
 
         def step(s, k=k):
             s = jax.lax.cond(s.task.reset_pending, k.trial_start, lambda a, b: a, s, p)
