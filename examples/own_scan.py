@@ -21,7 +21,7 @@ import numpy as np
 from lmnav.config import load_config
 from lmnav.envs.physics import make_body
 from lmnav.loop import init_state, make_step
-from lmnav.params import params_from_config, static_from_config
+from lmnav.params import params_from_config, replace, static_from_config
 
 
 def run(config: str = "exp1", steps: int = 6000, seeds: int = 4, zetas=(0.1, 0.3)) -> dict:
@@ -31,7 +31,7 @@ def run(config: str = "exp1", steps: int = 6000, seeds: int = 4, zetas=(0.1, 0.3
     step = make_step(static, body)
 
     def one_lane(key, zeta):
-        p = params.replace(zeta=jnp.float32(zeta))  # any Params leaf can be traced and vmapped
+        p = replace(params, {"exploration.zeta": zeta})  # any traced leaf, by its config key
         s0 = init_state(static, body, key, p)
 
         def f(s, _):

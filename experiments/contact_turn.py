@@ -56,7 +56,7 @@ def trajectory(cfg, physics: str, steps: int, geometry=()):
         body = make_mjx_amos_body(b.static, geometry_with(geometry))
     else:
         body = phys.make_body(b.static, physics)
-    p = params_from_config(cfg)
+    p = params_from_config(cfg).env  # the body reads the environment's parameters
 
     def run(s0):
         def f(s, _):
@@ -83,7 +83,7 @@ def kinematic_headings(cfg, steps: int, rates):
     from lmnav.params import params_from_config, static_from_config
 
     cfg = apply_overrides(cfg, ["robot.contact_turn_rate=1.0", "robot.collision=slide"])
-    body, p = make_body(static_from_config(cfg)), params_from_config(cfg)
+    body, p = make_body(static_from_config(cfg)), params_from_config(cfg).env
 
     def run(rate):
         q = dataclasses.replace(p, contact_turn_rate=rate)

@@ -33,7 +33,6 @@ Usage::
 
 from __future__ import annotations
 
-import dataclasses
 import math
 
 import numpy as np
@@ -227,8 +226,11 @@ class NumpyAgent:
         if st.critic_opt[0] != "sgd" or st.actor_opt[0] != "sgd":
             raise NotImplementedError("the NumPy baseline implements the sgd optimizer only")
         self.static = st
-        self.p = {f.name: F32(np.asarray(getattr(params, f.name))) for f in dataclasses.fields(params)}
-        self.critic_lr, self.actor_lr = self.p["critic_lr"], self.p["actor_lr"]
+        from lmnav.params import TRACED, get
+
+        # the traced numbers by their config keys ("exploration.zeta", "reward.radius", ...)
+        self.p = {k: F32(np.asarray(get(params, k))) for k in TRACED}
+        self.critic_lr, self.actor_lr = self.p["learning.critic_lr"], self.p["learning.actor_lr"]
         g = st.grid
         self.centres = [np.asarray(c, F32) for c in g.centres]
         self.sigmas = list(g.sigmas)
@@ -268,8 +270,8 @@ class NumpyAgent:
         self.phi_prev = np.zeros(N, F32)
         self.v_prev = self.e_prev = self.u_prev = self.r_prev = F32(0)
         self.phi_expl = F32(0)
-        self.vmax = np.full(nph, self.p["vmax_init"], F32)
-        self.vmin = np.full(nph, self.p["vmin_init"], F32)
+        self.vmax = np.full(nph, self.p["exploration.vmax_init"], F32)
+        self.vmin = np.full(nph, self.p["exploration.vmin_init"], F32)
         self.ico_w1, self.ico_locked, self.ico_index, self.ico_old, self.ico_out = F32(0), False, 0, F32(0), F32(0)
         self.theta_prev = np.zeros(nl, F32)
         self.sd = self.counter = self.phase_steps = self.stepnumber = 0
@@ -288,7 +290,7 @@ class NumpyAgent:
     def fresh(cls, static, params, rng: np.random.Generator) -> "NumpyAgent":
         """A new run with NumPy randomness (Phi_0 = s0 * gaussian12)."""
         ag = cls(static, params)
-        ag.phi_expl = F32(ag.p["s0"] * _gaussian12(rng))
+        ag.phi_expl = F32(ag.p["exploration.s0"] * _gaussian12(rng))
         return ag
 
     @classmethod
@@ -391,10 +393,10 @@ class NumpyAgent:
         g_extra = None
         if isinstance(gaussian_seed, tuple):
             gaussian_seed, g_extra = gaussian_seed
-        self.phi_expl = F32(p["s0"] * F32(gaussian_seed))
+        self.phi_expl = F32(p["exploration.s0"] * F32(gaussian_seed))
         if _two_evaluations(st):  # the NIMM reset branch's extra evaluation (phase 0, same V_{t-1})
             _, self.phi_expl, self.vmax[0], self.vmin[0], _ = self._explore(
-                self.phi_expl, F32(g_extra), p["value_scale"] * self.v_prev, 0)
+                self.phi_expl, F32(g_extra), p["exploration.value_scale"] * self.v_prev, 0)
         self.sd = self.counter = self.phase_steps = self.stepnumber = 0
         self.final = self.reset_pending = False
         self.epoch = new_epoch
@@ -431,17 +433,17 @@ class NumpyAgent:
         ray_vals = np.maximum(F32(0), (self.ranges - lengths) / self.ranges)
         # noise, bearings, distances, low-passes
         n = self.nl
-        self.noise = p["noise_coef"] * self.noise + np.sqrt(F32(1) - p["noise_coef"]) * p["noise"] * u_noise
+        self.noise = p["robot.noise_coef"] * self.noise + np.sqrt(F32(1) - p["robot.noise_coef"]) * p["robot.noise"] * u_noise
         ch = raw + self.noise[:2 * n].reshape(n, 2)
         if st.kind == "nimm":
             theta = np.arctan2(ch[:, 1], ch[:, 0])
             d = F32(0.001) * np.sqrt(ch[:, 0] ** 2 + ch[:, 1] ** 2)
         else:
-            cf = p["component_filter"]
+            cf = p["sensors.component_filter"]
             self.comp = cf * self.comp + (F32(1) - cf) * ch
             theta = np.arctan2(self.comp[:, 1], self.comp[:, 0])
             d = F32(0.1) * np.sqrt(self.comp[:, 0] ** 2 + self.comp[:, 1] ** 2)
-        bf, df, rf = p["bearing_filter"], p["distance_filter"], p["ray_filter"]
+        bf, df, rf = p["sensors.bearing_filter"], p["sensors.distance_filter"], p["sensors.ray_filter"]
         self.bearing = bf * self.bearing + (F32(1) - bf) * theta
         self.dist_f = df * self.dist_f + (F32(1) - df) * d
         rv = ray_vals + self.noise[2 * n:]
@@ -452,14 +454,14 @@ class NumpyAgent:
     def _ico(self, d, theta, theta_prev, sd, test, evaluate):
         """lmnav.learner.ico.step: returns (out, learned)."""
         st, p = self.static, self.p
-        enabled = p["ico_enabled"] > 0.5
-        in_p = d < p["ico_P"]
+        enabled = p["ico.enabled"] > 0.5
+        in_p = d < p["ico.predictive_range"]
         any_in = bool(np.any(in_p)) and bool(enabled)
         dm = np.where(in_p, d, F32(np.inf))
         idx = int(np.argmin(dm))
         dn, th = dm[idx], theta[idx]
         ath = np.abs(th)
-        near = any_in and dn < p["ico_L"]
+        near = any_in and dn < p["ico.lock_range"]
         if st.ico_lock_release == "out_of_range":
             locked = (self.ico_locked or near) and any_in
         elif st.ico_lock_release == "index_change":
@@ -469,19 +471,19 @@ class NumpyAgent:
             changed = (not any_in) or idx != self.ico_index
             locked = ((self.ico_locked and not changed) or near) and any_in
         active = any_in and not locked
-        reflex = F32(1) if dn < p["ico_R"] else F32(0)
-        out = F32(st.bearing_sign) * np.sign(th) * (self.ico_w1 * ath + p["w0"] * ath * reflex)
-        out = _clip(out, -p["ico_clip"], p["ico_clip"]) if active else F32(0)
+        reflex = F32(1) if dn < p["ico.reflex_range"] else F32(0)
+        out = F32(st.bearing_sign) * np.sign(th) * (self.ico_w1 * ath + p["ico.w0"] * ath * reflex)
+        out = _clip(out, -p["ico.clip"], p["ico.clip"]) if active else F32(0)
         old = np.abs(theta_prev[idx]) if st.ico_old_input == "same_landmark" else self.ico_old
-        learn = active and dn < p["ico_R"] and ath > p["theta_min"] and idx >= sd and bool(self.explore_on[idx])
+        learn = active and dn < p["ico.reflex_range"] and ath > p["ico.theta_min"] and idx >= sd and bool(self.explore_on[idx])
         if not st.ico_learn_in_test:
             learn = learn and not test
         if st.ico_learn_gate == "current_phase":
             learn = learn and bool(self.explore_on[min(sd, len(self.explore_on) - 1)])
         if st.ico_rule == "abs":
-            dw = p["mu"] * np.abs(ath - old) * ath
+            dw = p["ico.mu"] * np.abs(ath - old) * ath
         else:
-            dw = p["mu"] * ath * (ath - old)
+            dw = p["ico.mu"] * ath * (ath - old)
         if evaluate:
             if learn:
                 self.ico_w1 = F32(self.ico_w1 + dw)
@@ -497,15 +499,15 @@ class NumpyAgent:
         vmax_p, vmin_p = self.vmax[ph], self.vmin[ph]
         nmax, nmin = np.maximum(vmax_p, v), np.minimum(vmin_p, v)
         hi_, lo_ = (nmax, nmin) if st.expl_update_before else (vmax_p, vmin_p)
-        v1, v0 = p["v1_scale"] * hi_, p["v0_scale"] * lo_
+        v1, v0 = p["exploration.v1_scale"] * hi_, p["exploration.v0_scale"] * lo_
         den = v1 - v0
         if not np.abs(den) > 1e-12:
             den = F32(1e-12)
         m = _clip((v1 - v) / den, F32(0), F32(1))
-        k = _clip(p["expl_gain"] * m, p["expl_gain_min"], F32(1)) if p["expl_gain_min"] >= 0 else p["expl_gain"]
+        k = _clip(p["exploration.gain"] * m, p["exploration.gain_min"], F32(1)) if p["exploration.gain_min"] >= 0 else p["exploration.gain"]
         phi = g if st.expl_white else (F32(1) - k) * g + k * phi_prev
         amp = m * m if st.expl_form == "eq10" else m
-        eps = _clip(p["zeta"] * amp * phi, -p["expl_clip"], p["expl_clip"])
+        eps = _clip(p["exploration.zeta"] * amp * phi, -p["exploration.clip"], p["exploration.clip"])
         return eps, phi, nmax, nmin, m
 
     def control(self, rnd) -> dict:
@@ -528,22 +530,22 @@ class NumpyAgent:
         stepnumber = self.stepnumber
         # 3. failure
         d_seq = d[self.seq]
-        exempt = bool(np.any(d_seq < p["failure_exempt_radius"]))
-        ray_fail = bool(np.any(rays > p["failure_threshold"])) and not exempt
+        exempt = bool(np.any(d_seq < p["reward.failure_exempt_radius"]))
+        ray_fail = bool(np.any(rays > p["reward.failure_threshold"])) and not exempt
         failure = self.final or phase_steps > st.phase_timeout or ray_fail or stepnumber + 1 > st.trial_step_cap
         # 5. reward
         final = self.final
         cur = min(sd, nph - 1)
-        punish = bool(np.any(rays > p["punish_threshold"]))
+        punish = bool(np.any(rays > p["reward.punish_threshold"]))
         advance = not punish and self.counter > st.reward_steps and not final
-        inside = not punish and not advance and not final and d_seq[cur] < p["reward_radius"]
-        r = -p["punishment"] if punish else F32(1.0) if inside else F32(0.0)
+        inside = not punish and not advance and not final and d_seq[cur] < p["reward.radius"]
+        r = -p["reward.punishment"] if punish else F32(1.0) if inside else F32(0.0)
         counter = 0 if advance else self.counter + int(inside)
         sd = sd + int(advance)
         final = final or (advance and sd >= nph)
         if advance:
             phase_steps = 0
-        phi_expl = F32(p["s0"] * g_seed) if advance else self.phi_expl
+        phi_expl = F32(p["exploration.s0"] * g_seed) if advance else self.phi_expl
         ph = min(sd, nph - 1)
         # 6. ICO
         test = (self.epoch % st.test_every) == 0
@@ -556,26 +558,26 @@ class NumpyAgent:
         phi = rbf_features(self.centres, self.sigmas, self.threshold, x, c0)
         out = self.w @ phi
         v_t = out[0]
-        a_t = _clip(out[1], -p["actor_clip"], p["actor_clip"])
-        eps, phi_expl, nmax, nmin, m = self._explore(phi_expl, g, p["value_scale"] * self.v_prev, ph)
+        a_t = _clip(out[1], -p["learning.actor_clip"], p["learning.actor_clip"])
+        eps, phi_expl, nmax, nmin, m = self._explore(phi_expl, g, p["exploration.value_scale"] * self.v_prev, ph)
         ico_active = ico_out != 0
         even = (self.epoch % 2) == 0
         explore_only = even if st.parity == "code" else not even
         if test or not self.explore_on[ph]:
             u = a_t
         elif explore_only or ico_active:
-            u = ico_out if ico_active else _clip(eps, -p["explore_only_clip"], p["explore_only_clip"])
+            u = ico_out if ico_active else _clip(eps, -p["bind.explore_only_clip"], p["bind.explore_only_clip"])
         else:
-            u = a_t + _clip(eps, -p["explore_add_clip"], p["explore_add_clip"])
+            u = a_t + _clip(eps, -p["bind.explore_add_clip"], p["bind.explore_add_clip"])
         u_raw = F32(u)
-        u = F32(_clip(u, -p["final_clip"], p["final_clip"]))
+        u = F32(_clip(u, -p["bind.final_clip"], p["bind.final_clip"]))
         # the actor sample: u - a, or clip(u_raw - a, +-sample_clip) (learning.sample_clip, Exp. 4)
-        e_t = (_clip(u_raw - a_t, -p["sample_clip"], p["sample_clip"]) if st.sample_unclipped
+        e_t = (_clip(u_raw - a_t, -p["learning.sample_clip"], p["learning.sample_clip"]) if st.sample_unclipped
                else u - a_t)
         # 8. learning sample
         learn = not failure and stepnumber >= st.learn_from_step and act
         r_td = self.r_prev if st.td_previous_reward else r
-        delta = r_td + p["gamma"] * v_t - self.v_prev
+        delta = r_td + p["learning.gamma"] * v_t - self.v_prev
         delta_p = r_td + v_t - self.v_prev
         inc_c = (delta if learn else F32(0)) * self.phi_prev
         gated = learn and delta_p > 0
@@ -587,10 +589,10 @@ class NumpyAgent:
         elif getattr(st, "sequential_replay", False):
             # replay the sample at once against the shadow weights pend (the in-order replay)
             sh = self.pend @ self.phi_prev
-            delta_s = r_td + p["gamma"] * v_t - sh[0]
-            e_s = self.u_prev - _clip(sh[1], -p["actor_clip"], p["actor_clip"])
-            self.pend[0] += p["critic_lr"] * ((delta_s if learn else F32(0)) * self.phi_prev)
-            self.pend[1] += p["actor_lr"] * (e_s if gated else F32(0)) * self.phi_prev
+            delta_s = r_td + p["learning.gamma"] * v_t - sh[0]
+            e_s = self.u_prev - _clip(sh[1], -p["learning.actor_clip"], p["learning.actor_clip"])
+            self.pend[0] += p["learning.critic_lr"] * ((delta_s if learn else F32(0)) * self.phi_prev)
+            self.pend[1] += p["learning.actor_lr"] * (e_s if gated else F32(0)) * self.phi_prev
         else:
             self.pend[0] += inc_c
             self.pend[1] += inc_a
@@ -626,11 +628,11 @@ class NumpyAgent:
         p, st = self.p, self.static
         g = go
         if st.speed_lag:  # g' = (go - g) / tau over the step: its mean drives, its end is kept
-            a = F32(np.exp(F32(-st.dt) / p["speed_lag"]))
-            g = F32(go + (self.drive - go) * (p["speed_lag"] / F32(st.dt)) * (F32(1) - a))
+            a = F32(np.exp(F32(-st.dt) / p["robot.speed_lag"]))
+            g = F32(go + (self.drive - go) * (p["robot.speed_lag"] / F32(st.dt)) * (F32(1) - a))
             self.drive = F32(go + (self.drive - go) * a)
-        v = p["speed"] * (F32(1) - p["speed_drop"] * np.abs(u)) * g
-        om = -p["turn_rate"] * u * g
+        v = p["robot.speed"] * (F32(1) - p["robot.speed_drop"] * np.abs(u)) * g
+        om = -p["robot.turn_rate"] * u * g
         nx = self.x + v * np.cos(self.psi) * F32(st.dt)
         ny = self.y + v * np.sin(self.psi) * F32(st.dt)
         psi = F32(self.psi + om * F32(st.dt))
@@ -638,7 +640,7 @@ class NumpyAgent:
             wx, wy, touching = inward_normal(self.boxes, nx, ny, st.body_radius)
             if touching:
                 sin_phi = F32(np.cos(self.psi) * wy - np.sin(self.psi) * wx)
-                psi = F32(psi + p["contact_turn_rate"] * sin_phi * go * F32(st.dt))
+                psi = F32(psi + p["robot.contact_turn_rate"] * sin_phi * go * F32(st.dt))
         if st.collision == "slide":
             self.x, self.y = slide(self.boxes, self.x, self.y, nx, ny, st.body_radius)
         elif not collides(self.boxes, nx, ny, st.body_radius):

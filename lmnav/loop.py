@@ -101,10 +101,10 @@ class _Kernel:
         rnd = jax.random.uniform(k, (nn + 24,), F32)  # sensor noise, the exploration's Gaussians
         g, g_seed = rbf.lane_sum(rnd[nn:nn + 12]) - 6.0, rbf.lane_sum(rnd[nn + 12:]) - 6.0
         # 1. sense, 2. input, 3. failure and 5. reward (the environment) --------------------------
-        sens, obs = env.sense(s.sensors, s.body, 2.0 * rnd[:nn] - 1.0, p)
+        sens, obs = env.sense(s.sensors, s.body, 2.0 * rnd[:nn] - 1.0, p.env)
         x = build_input(st, obs, tk.sd)
         stepnumber = tk.stepnumber
-        j = env.judge(p, obs, tk.sd, tk.counter, tk.final, tk.above, tk.phase_steps, stepnumber)
+        j = env.judge(p.env, obs, tk.sd, tk.counter, tk.final, tk.above, tk.phase_steps, stepnumber)
         failure, rw = j.failure, j.reward
         # 6.-8., 10. ICO, network, exploration, bind, learning sample (the agent) -----------------
         pc = Percept(x=x, theta=obs.theta, d_seq=j.d_seq, r=rw.r, advance=rw.advance, sd=rw.sd, failure=failure)
@@ -115,7 +115,7 @@ class _Kernel:
         motor_u = jnp.where(motor_on, o.u, tk.motor_u)
         motor_go = jnp.where(rw.final, 0.0, jnp.where(motor_on, 1.0, tk.motor_go)).astype(F32)
         # 11. move, or teleport on failure (the environment) -------------------------------------
-        new_body = env.move(s.body, motor_u, motor_go, p, teleport=failure)
+        new_body = env.move(s.body, motor_u, motor_go, p.env, teleport=failure)
         task = tk.replace(
             sd=rw.sd, counter=rw.counter, phase_steps=j.phase_steps, stepnumber=stepnumber + 1, final=rw.final,
             above=rw.above, reset_pending=failure, motor_u=motor_u, motor_go=motor_go, diverged=o.diverged,

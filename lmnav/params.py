@@ -1,112 +1,117 @@
 """Split a Config into static settings (shapes, loop lengths, switches: hashable) and traced
 parameters (every number a sweep may vary: a pytree of float32 scalars, vmappable).
 
-``TRACED`` maps the dotted config keys a user may sweep to the Params fields.
+:class:`Params` groups the traced parameters per unit, under the config's own names::
+
+    params.env              robot.*, sensors.*, reward.* numbers   lmnav.envs.nav.EnvParams
+    params.learning.gamma   learning.gamma, critic_lr, actor_lr, ...  lmnav.learner.agent
+    params.exploration.zeta exploration.zeta, gain, s0, ...          lmnav.learner.exploration
+    params.ico.mu           ico.mu, predictive_range, ...            lmnav.learner.ico
+    params.bind.final_clip  bind.*_clip                              lmnav.learner.policy
+
+Each group is declared by its unit (:mod:`lmnav.traced`), so adding a traced parameter is a
+config key and a field in its unit. :data:`TRACED` ({dotted config key: leaf path}) and
+:data:`ALIASES` are derived from those declarations; :func:`get`, :func:`replace` and
+:func:`grid` address a leaf by its config key (or alias).
 """
 
 from __future__ import annotations
 
+import itertools
 from dataclasses import dataclass
+from typing import Mapping, Sequence
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
-from lmnav.config import Config
+from lmnav import traced
+from lmnav.config import Config, ConfigError
 from lmnav.envs import geometry
 from lmnav.envs.nav import EnvParams
 from lmnav.envs.robots import RayLayout, ray_layout
+from lmnav.learner import exploration, ico, policy
+from lmnav.learner.agent import LearningParams
 from lmnav.rbf import Grid, make_grid
-
-INF = float("inf")
 
 
 @struct.dataclass
-class Params(EnvParams):
-    """The traced numbers of a task: the environment's (robot, sensors, reward, trial end; the
-    fields of :class:`lmnav.envs.nav.EnvParams`) and the learner's below."""
+class Params:
+    """The traced numbers of a task, one group per unit (see the module docstring)."""
 
-    gamma: jnp.ndarray
-    critic_lr: jnp.ndarray
-    actor_lr: jnp.ndarray
-    actor_clip: jnp.ndarray
-    zeta: jnp.ndarray
-    expl_gain: jnp.ndarray
-    expl_gain_min: jnp.ndarray  # < 0: fixed gain
-    s0: jnp.ndarray
-    v1_scale: jnp.ndarray
-    v0_scale: jnp.ndarray
-    value_scale: jnp.ndarray
-    expl_clip: jnp.ndarray
-    ico_enabled: jnp.ndarray
-    mu: jnp.ndarray
-    ico_P: jnp.ndarray
-    ico_R: jnp.ndarray
-    ico_L: jnp.ndarray
-    theta_min: jnp.ndarray
-    w0: jnp.ndarray
-    ico_clip: jnp.ndarray
-    final_clip: jnp.ndarray
-    explore_only_clip: jnp.ndarray
-    explore_add_clip: jnp.ndarray
-    # Exp. 4 keys (issue 22); their defaults leave Exp. 1-3 bitwise unchanged (reward.punishment is
-    # an environment parameter: lmnav.envs.nav.EnvParams)
-    vmax_init: jnp.ndarray  # initial running extrema of the scaled V, per phase
-    vmin_init: jnp.ndarray
-    sample_clip: jnp.ndarray  # e = clip(u_unclipped - a, +-sample_clip) where Static.sample_unclipped
+    env: EnvParams
+    learning: LearningParams
+    exploration: exploration.Params
+    ico: ico.Params
+    bind: policy.Params
 
 
-def _opt(v, default):
-    return default if v is None else v
+_GROUP_CLS = dict(env=EnvParams, learning=LearningParams, exploration=exploration.Params, ico=ico.Params,
+                  bind=policy.Params)
 
-
-def _values(cfg: Config) -> dict:
-    lr, ex, ico, rw, b, rb, se = cfg.learning, cfg.exploration, cfg.ico, cfg.reward, cfg.bind, cfg.robot, cfg.sensors
-    return dict(
-        gamma=lr.gamma, critic_lr=lr.critic_lr, actor_lr=lr.actor_lr, actor_clip=_opt(lr.actor_clip, INF),
-        zeta=ex.zeta, expl_gain=ex.gain, expl_gain_min=_opt(ex.gain_min, -1.0), s0=ex.s0,
-        v1_scale=ex.v1_scale, v0_scale=ex.v0_scale, value_scale=ex.value_scale, expl_clip=ex.clip,
-        ico_enabled=1.0 if ico.enabled else 0.0, mu=ico.mu, ico_P=ico.predictive_range,
-        ico_R=ico.reflex_range, ico_L=ico.lock_range, theta_min=ico.theta_min, w0=ico.w0, ico_clip=ico.clip,
-        reward_radius=rw.radius, failure_threshold=rw.failure_threshold,
-        punish_threshold=_opt(rw.punish_threshold, INF), failure_exempt_radius=_opt(rw.failure_exempt_radius, 0.0),
-        final_clip=_opt(b.final_clip, INF), explore_only_clip=_opt(b.explore_only_clip, INF),
-        explore_add_clip=_opt(b.explore_add_clip, INF),
-        speed=rb.speed, turn_rate=rb.turn_rate, speed_drop=rb.speed_drop, speed_lag=rb.speed_lag,
-        contact_turn_rate=rb.contact_turn_rate,
-        noise=rb.noise, noise_coef=rb.noise_coef,
-        bearing_filter=se.bearing_filter, ray_filter=se.ray_filter, component_filter=se.component_filter,
-        distance_filter=se.distance_filter,
-        punishment=rw.punishment, vmax_init=ex.vmax_init, vmin_init=ex.vmin_init,
-        sample_clip=_opt(lr.sample_clip, INF),
-    )
+# dotted config key -> leaf path in Params ("exploration.zeta" -> "exploration.zeta",
+# "reward.radius" -> "env.reward_radius"): what a sweep may vary; derived from the units' declarations
+TRACED = {k: f"{g}.{name}" for g, cls in _GROUP_CLS.items() for k, name in traced.keys(cls).items()}
+# short names used in the docs and CLIs (eta, lambda, zeta, mu), declared next to their fields
+ALIASES = {a: k for cls in _GROUP_CLS.values() for a, k in traced.aliases(cls).items()}
 
 
 def params_from_config(cfg: Config) -> Params:
-    return Params(**{k: jnp.asarray(v, jnp.float32) for k, v in _values(cfg).items()})
+    return Params(**{g: traced.build(cls, cfg) for g, cls in _GROUP_CLS.items()})
 
 
-# dotted config key -> Params field (what a sweep may vary)
-TRACED = {
-    "learning.gamma": "gamma", "learning.critic_lr": "critic_lr", "learning.actor_lr": "actor_lr",
-    "learning.actor_clip": "actor_clip", "exploration.zeta": "zeta", "exploration.gain": "expl_gain",
-    "exploration.gain_min": "expl_gain_min", "exploration.s0": "s0", "exploration.v1_scale": "v1_scale",
-    "exploration.v0_scale": "v0_scale", "exploration.value_scale": "value_scale", "exploration.clip": "expl_clip",
-    "ico.enabled": "ico_enabled", "ico.mu": "mu", "ico.predictive_range": "ico_P", "ico.reflex_range": "ico_R",
-    "ico.lock_range": "ico_L", "ico.theta_min": "theta_min", "ico.w0": "w0", "ico.clip": "ico_clip",
-    "reward.radius": "reward_radius", "reward.failure_threshold": "failure_threshold",
-    "reward.punish_threshold": "punish_threshold", "reward.failure_exempt_radius": "failure_exempt_radius",
-    "bind.final_clip": "final_clip", "bind.explore_only_clip": "explore_only_clip",
-    "bind.explore_add_clip": "explore_add_clip", "robot.speed": "speed", "robot.turn_rate": "turn_rate",
-    "robot.speed_drop": "speed_drop", "robot.speed_lag": "speed_lag", "robot.contact_turn_rate": "contact_turn_rate", "robot.noise": "noise",
-    "robot.noise_coef": "noise_coef",
-    "sensors.bearing_filter": "bearing_filter", "sensors.ray_filter": "ray_filter",
-    "sensors.component_filter": "component_filter", "sensors.distance_filter": "distance_filter",
-    "reward.punishment": "punishment", "exploration.vmax_init": "vmax_init", "exploration.vmin_init": "vmin_init",
-    "learning.sample_clip": "sample_clip",
-}
-# Alias names used in the docs and CLIs
-ALIASES = {"eta": "learning.actor_lr", "lambda": "learning.critic_lr", "zeta": "exploration.zeta", "mu": "ico.mu"}
+def leaf_path(key: str) -> str:
+    """The leaf path in Params of a dotted config key or alias (ConfigError if not traced)."""
+    k = ALIASES.get(key, key)
+    if k not in TRACED:
+        raise ConfigError(f"{key}: not a traced parameter (traced: {', '.join(sorted(TRACED))})")
+    return TRACED[k]
+
+
+def get(params: Params, key: str):
+    """The leaf of ``params`` at a config key (``"exploration.zeta"``, ``"reward.radius"``, ``"mu"``)."""
+    group, name = leaf_path(key).split(".")
+    return getattr(getattr(params, group), name)
+
+
+def replace(params: Params, values: Mapping[str, object]) -> Params:
+    """``params`` with the leaves at these config keys (or aliases) set (as float32 arrays, any
+    shape: a batch axis included). No config validation and no static switch is checked here:
+    a value that would switch a code path in :class:`Static` (e.g. robot.speed_lag from 0 to > 0)
+    needs a new config (``apply_overrides``) instead."""
+    groups = {}
+    for key, v in values.items():
+        group, name = leaf_path(key).split(".")
+        groups.setdefault(group, {})[name] = jnp.asarray(v, jnp.float32)
+    return params.replace(**{g: getattr(params, g).replace(**kv) for g, kv in groups.items()})
+
+
+def grid(params: Params, axes: Mapping[str, Sequence[float]]) -> tuple[Params, dict[str, np.ndarray]]:
+    """Batched params over the cartesian product of ``axes`` ({config key or alias: values}; the
+    last key varies fastest) -> (params with a leading axis of G = prod(len(values)) on every leaf,
+    {canonical key: (G,) float32 coordinates}). For a grid x seeds batch, repeat each point for
+    its seeds (``jnp.repeat(leaf, n_seeds, axis=0)``) or vmap twice.
+
+        pg, coords = grid(params, {"exploration.zeta": [0.1, 0.5], "ico.mu": [0.2, 0.4, 0.8]})
+        run = jax.vmap(jax.vmap(make_run(static), in_axes=(0, None)), in_axes=(None, 0))
+        final = run(keys, pg)                        # (G, seeds) lanes
+    """
+    if not axes:
+        raise ConfigError("grid: no axes")
+    keys = [ALIASES.get(k, k) for k in axes]
+    for k in axes:
+        leaf_path(k)
+    if len(set(keys)) < len(keys):
+        raise ConfigError(f"grid: a key appears twice ({', '.join(axes)})")
+    vals = [np.asarray(v, np.float32).reshape(-1) for v in axes.values()]
+    for k, v in zip(keys, vals):
+        if v.size == 0:
+            raise ConfigError(f"grid: {k}: no values")
+    pts = np.asarray(list(itertools.product(*vals)), np.float32).reshape(-1, len(keys))
+    batched = jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, (len(pts),) + jnp.shape(x)), params)
+    coords = {k: pts[:, i] for i, k in enumerate(keys)}
+    return replace(batched, coords), coords
 
 
 @dataclass(frozen=True)

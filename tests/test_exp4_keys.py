@@ -65,8 +65,8 @@ def test_defaults_of_the_new_keys_in_exp1_to_3():
         st, p = static_from_config(cfg), params_from_config(cfg)
         assert st.reset_pose == st.start and st.input_scale == (1.0,) * len(cfg.inputs)
         assert not st.sample_unclipped and st.reset_step_evaluations == 1
-        assert float(p.punishment) == 1.0 and float(p.vmax_init) == np.float32(0.001)
-        assert float(p.vmin_init) == np.float32(-0.001) and math.isinf(float(p.sample_clip))
+        assert float(p.env.punishment) == 1.0 and float(p.exploration.vmax_init) == np.float32(0.001)
+        assert float(p.exploration.vmin_init) == np.float32(-0.001) and math.isinf(float(p.learning.sample_clip))
 
 
 # --------------------------------------------------------------------------------------------
@@ -112,12 +112,12 @@ def test_reward_punishment_size():
     cfg, st, p, *_ = _setup()
     d = jnp.full((11,), 1.0, jnp.float32)
     z = jnp.zeros((), jnp.int32)
-    out = task.reward_step(st, p, d, jnp.asarray([0.51, 0.0]), z, z, jnp.asarray(False), jnp.asarray(False))
+    out = task.reward_step(st, p.env, d, jnp.asarray([0.51, 0.0]), z, z, jnp.asarray(False), jnp.asarray(False))
     assert float(out.r) == -2.0 and bool(out.punish) and not bool(out.inside)
-    out = task.reward_step(st, p, d, jnp.asarray([0.49, 0.3]), z, z, jnp.asarray(False), jnp.asarray(False))
+    out = task.reward_step(st, p.env, d, jnp.asarray([0.49, 0.3]), z, z, jnp.asarray(False), jnp.asarray(False))
     assert float(out.r) == 0.0
     p3 = params_from_config(load_config("exp4", ["reward.punishment=0.5"]))
-    out = task.reward_step(st, p3, d, jnp.asarray([0.0, 0.7]), z, z, jnp.asarray(False), jnp.asarray(False))
+    out = task.reward_step(st, p3.env, d, jnp.asarray([0.0, 0.7]), z, z, jnp.asarray(False), jnp.asarray(False))
     assert float(out.r) == -0.5
 
 
@@ -139,7 +139,7 @@ def test_initial_extrema_and_first_amplitude():
     np.testing.assert_array_equal(np.asarray(s.agent.vmin), np.full(11, -0.01, np.float32))
     # V_{t-1}/100 = 0.002: V1 = 0.01 / 2, V0 = -0.01 / 2, m = (0.005 - 0.002) / 0.01 = 0.3
     eps, phi, vmx, vmn, m = exploration.step(jnp.float32(0.5), jnp.float32(1.0), jnp.float32(0.002),
-                                             s.agent.vmax[0], s.agent.vmin[0], p, form="eq7", update_before=True)
+                                             s.agent.vmax[0], s.agent.vmin[0], p.exploration, form="eq7", update_before=True)
     assert float(m) == pytest.approx(0.3, rel=1e-6)
     assert float(phi) == pytest.approx(0.008 * 1.0 + 0.992 * 0.5, rel=1e-6)
     assert float(eps) == pytest.approx(0.15 * 0.3 * float(phi), rel=1e-6)
@@ -155,7 +155,7 @@ def _ico_run(lock_release, steps):
     for d in steps:
         th = jnp.asarray([0.1, -0.1], jnp.float32)
         o, _, s = ico.step(s, jnp.asarray(d, jnp.float32), th, th, jnp.int32(0), on, jnp.asarray(False),
-                           jnp.asarray(True), p, sign=1.0, lock_release=lock_release, old_input="previous_input",
+                           jnp.asarray(True), p.ico, sign=1.0, lock_release=lock_release, old_input="previous_input",
                            learn_in_test=True, rule="abs")
         outs.append(bool(s.locked))
     return outs

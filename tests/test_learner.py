@@ -53,7 +53,7 @@ def test_sgd_transformation_applies_lr_times_increment_and_lr_is_traced():
 
 
 def _ep(**kw):
-    base = dict(zeta=0.5, expl_gain=0.996, expl_gain_min=-1.0, v1_scale=1.0, v0_scale=0.0, expl_clip=0.4)
+    base = dict(zeta=0.5, gain=0.996, gain_min=-1.0, v1_scale=1.0, v0_scale=0.0, clip=0.4)
     base.update(kw)
     return NS(**{k: jnp.float32(v) for k, v in base.items()})
 
@@ -73,7 +73,7 @@ def test_exploration_amplitude_eq7_exp1():
 
 
 def test_exploration_eq10_state_dependent_gain_and_clip():
-    p = _ep(zeta=23.0, expl_gain=0.98, expl_gain_min=0.95, v1_scale=0.8, v0_scale=0.8)
+    p = _ep(zeta=23.0, gain=0.98, gain_min=0.95, v1_scale=0.8, v0_scale=0.8)
     # Vmax 1, Vmin -1 -> V1 0.8, V0 -0.8 ; v = 0 -> m = 0.5 ; k = clip(0.49, 0.95, 1) = 0.95
     eps, phi, vmx, vmn, m = exploration.step(0.0, 1.0, 0.0, 1.0, -1.0, p, form="eq10", update_before=False)
     assert float(m) == pytest.approx(0.5)
@@ -90,7 +90,8 @@ def test_gaussian12_moments():
 
 
 def _ip(**kw):
-    base = dict(ico_enabled=1.0, mu=0.4, ico_P=0.06, ico_R=0.023, ico_L=0.008, theta_min=0.05, w0=1.0, ico_clip=0.4)
+    base = dict(enabled=1.0, mu=0.4, predictive_range=0.06, reflex_range=0.023, lock_range=0.008, theta_min=0.05, w0=1.0,
+                clip=0.4)
     base.update(kw)
     return NS(**{k: jnp.float32(v) for k, v in base.items()})
 
@@ -152,9 +153,11 @@ def test_ico_lock_nimm_and_amos():
     # AMOS: released when the nearest index changes; bearing positive LEFT -> output sign flipped
     o = dict(sign=-1.0, lock_release="index_change")
     s = ico.init()
-    _, _, s = _ico(s, [0.03, 0.5], [0.3, 0.0], [0.3, 0.0], on=(True, True), opts=o, ico_L=0.04, ico_R=0.07, ico_P=0.13)
+    _, _, s = _ico(s, [0.03, 0.5], [0.3, 0.0], [0.3, 0.0], on=(True, True), opts=o, lock_range=0.04, reflex_range=0.07,
+                    predictive_range=0.13)
     assert bool(s.locked)
-    out, _, s = _ico(s, [0.5, 0.06], [0.0, 0.3], [0.0, 0.3], on=(True, True), opts=o, ico_L=0.04, ico_R=0.07, ico_P=0.13)
+    out, _, s = _ico(s, [0.5, 0.06], [0.0, 0.3], [0.0, 0.3], on=(True, True), opts=o, lock_range=0.04,
+                      reflex_range=0.07, predictive_range=0.13)
     assert not bool(s.locked) and float(out) == pytest.approx(-0.3)  # landmark on the left -> u < 0 -> turn left
 
 

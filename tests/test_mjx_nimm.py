@@ -102,7 +102,7 @@ def test_open_loop_profile_matches_kinematic(setup):
     poses = np.asarray(poses)
     assert np.all(np.isfinite(poses))
     # kinematic reference (spec §8: v = 1.13 m/s, yaw rate -4.12 u)
-    kin, p = make_body(static), params_from_config(cfg)
+    kin, p = make_body(static), params_from_config(cfg).env
 
     def kstep(s, u):
         s = kin.step(s, u, 1.0, p)

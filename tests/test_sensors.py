@@ -55,7 +55,7 @@ def test_amos_bearing_positive_left_and_linear_distance():
 def test_amos_filter_chain():
     """Component low-pass 0.9 (never reset), distance x0.1 + low-pass 0.9, bearing low-pass 0.98."""
     cfg = load_config("exp3")
-    st, p = static_from_config(cfg), params_from_config(cfg)
+    st, p = static_from_config(cfg), params_from_config(cfg).env
     s = sensors.init(8, 2, 2)
     raw = jnp.tile(jnp.array([[3.0, 4.0]]), (8, 1))
     zeros = jnp.zeros(8 * 2 + 2)
@@ -75,7 +75,7 @@ def test_amos_filter_chain():
 
 def test_noise_is_ar1_with_spec_scale():
     cfg = load_config("exp1")
-    p = params_from_config(cfg)
+    p = params_from_config(cfg).env
     s = sensors.init(3, 6, 2)
     keys = jax.random.split(jax.random.PRNGKey(0), 3000)
 
@@ -117,7 +117,7 @@ def test_ray_against_wall_and_rotated_box():
 
 def test_collision_blocks_translation_but_not_rotation():
     cfg = load_config("exp1")
-    st, p = static_from_config(cfg), params_from_config(cfg)
+    st, p = static_from_config(cfg), params_from_config(cfg).env
     body = loop.make_body(st)
     s = body.init().replace(y=jnp.float32(15.0), psi=jnp.float32(math.pi / 2))  # 1 m below the north wall
     for _ in range(200):
@@ -174,7 +174,7 @@ def test_stop_and_slide_bodies_against_a_wall():
     ends = {}
     for mode in ("stop", "slide"):
         c = apply_overrides(cfg, [f"robot.collision={mode}"])
-        st, p = static_from_config(c), params_from_config(c)
+        st, p = static_from_config(c), params_from_config(c).env
         body = loop.make_body(st)
         s = body.init().replace(x=jnp.float32(0.0), y=jnp.float32(15.0), psi=jnp.float32(math.radians(60)))
         for _ in range(300):  # 3 s at 1.13 m/s, no turning
@@ -213,7 +213,7 @@ def test_contact_turn_faces_the_wall_like_the_mjx_hexapod():
     ends = {}
     for rate in (0.0, rate0):
         c = load_config("exp3", ["robot.start=[-0.05, -3.0, 110]", f"robot.contact_turn_rate={rate}"])
-        st, p = static_from_config(c), params_from_config(c)
+        st, p = static_from_config(c), params_from_config(c).env
         body = loop.make_body(st)
         s = body.init()
         for i in range(600):
@@ -235,7 +235,7 @@ def test_speed_lag_from_standstill_hand_computed():
     change 4.33 * 0.04 * 0.170614 = 0.029551 rad instead of 0.038104 rad, drive 1 - e^-4.4 = 0.98772."""
     for lag, path, turn, drive in ((0.05, 0.192794, 0.029551, 0.987723), (0.0, 0.2486, 0.038104, 0.0)):
         c = load_config("exp2", [f"robot.speed_lag={lag}"])
-        st, p = static_from_config(c), params_from_config(c)
+        st, p = static_from_config(c), params_from_config(c).env
         body = loop.make_body(st)
         assert st.speed_lag == (lag > 0)
         s0 = body.init()
@@ -251,7 +251,7 @@ def test_speed_lag_from_standstill_hand_computed():
     # the wheel command 0 (after the final goal) runs the drive down with the same lag: from 1,
     # one step moves 1.13 * 0.02 * (0.05 / 0.02) (1 - e^-0.4) = 0.018627 m, leaving e^-0.4
     c = load_config("exp2", ["robot.speed_lag=0.05"])
-    st, p = static_from_config(c), params_from_config(c)
+    st, p = static_from_config(c), params_from_config(c).env
     body = loop.make_body(st)
     s0 = body.init().replace(drive=jnp.float32(1.0))
     s = body.step(s0, jnp.float32(0.0), jnp.float32(0.0), p)

@@ -151,11 +151,11 @@ def test_plan_lanes_keys_and_params(cfg):
     keys = np.asarray(experiment.seed_keys(0, 3))
     for g in range(pl.n_configs):
         np.testing.assert_array_equal(pl.lane_keys[g * 3:(g + 1) * 3], keys)  # seed i: the plain run's key
-    np.testing.assert_allclose(pl.params.zeta, np.float32([0.3, 0.3, 0.6, 0.6] * 2))
-    np.testing.assert_allclose(pl.params.mu, np.float32([0.2, 0.5, 0.2, 0.5] * 2))
-    np.testing.assert_array_equal(pl.params.ico_enabled, np.float32([1] * 4 + [0] * 4))
+    np.testing.assert_allclose(pl.params.exploration.zeta, np.float32([0.3, 0.3, 0.6, 0.6] * 2))
+    np.testing.assert_allclose(pl.params.ico.mu, np.float32([0.2, 0.5, 0.2, 0.5] * 2))
+    np.testing.assert_array_equal(pl.params.ico.enabled, np.float32([1] * 4 + [0] * 4))
     # untouched traced values keep the config's
-    np.testing.assert_allclose(pl.params.actor_lr, np.float32([cfg.learning.actor_lr] * 8))
+    np.testing.assert_allclose(pl.params.learning.actor_lr, np.float32([cfg.learning.actor_lr] * 8))
 
 
 def test_tables_statistics():

@@ -40,7 +40,6 @@ trial, learning samples, test trials) are not part of the environment.
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from typing import Any, Optional, Union
 
@@ -49,7 +48,7 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
-from lmnav import task as task_mod
+from lmnav import task as task_mod, traced
 from lmnav.envs import sensors as sensors_mod
 from lmnav.envs.spaces import Box
 
@@ -58,33 +57,34 @@ F32, I32 = jnp.float32, jnp.int32
 
 @struct.dataclass
 class EnvParams:
-    """The environment's traced parameters (float32 scalars; vmappable). The learner's
-    :class:`lmnav.params.Params` extends this class, so it can be passed wherever these are read."""
+    """The environment's traced parameters (float32 scalars; vmappable), each declared with its
+    config key (:func:`lmnav.traced.field`); ``params.env`` of :class:`lmnav.params.Params`."""
 
     # robot (kinematic body; the MJX bodies read none of them)
-    speed: jnp.ndarray
-    turn_rate: jnp.ndarray
-    speed_drop: jnp.ndarray
-    speed_lag: jnp.ndarray
-    contact_turn_rate: jnp.ndarray
+    speed: jnp.ndarray = traced.field("robot.speed")
+    turn_rate: jnp.ndarray = traced.field("robot.turn_rate")
+    speed_drop: jnp.ndarray = traced.field("robot.speed_drop")
+    speed_lag: jnp.ndarray = traced.field("robot.speed_lag")
+    contact_turn_rate: jnp.ndarray = traced.field("robot.contact_turn_rate")
     # sensors
-    noise: jnp.ndarray
-    noise_coef: jnp.ndarray
-    bearing_filter: jnp.ndarray
-    ray_filter: jnp.ndarray
-    component_filter: jnp.ndarray
-    distance_filter: jnp.ndarray
+    noise: jnp.ndarray = traced.field("robot.noise")
+    noise_coef: jnp.ndarray = traced.field("robot.noise_coef")
+    bearing_filter: jnp.ndarray = traced.field("sensors.bearing_filter")
+    ray_filter: jnp.ndarray = traced.field("sensors.ray_filter")
+    component_filter: jnp.ndarray = traced.field("sensors.component_filter")
+    distance_filter: jnp.ndarray = traced.field("sensors.distance_filter")
     # reward and trial end
-    reward_radius: jnp.ndarray
-    failure_threshold: jnp.ndarray
-    punish_threshold: jnp.ndarray
-    failure_exempt_radius: jnp.ndarray
-    punishment: jnp.ndarray  # r = -punishment on a punished step (reward.punishment; 1 but in Exp. 4)
+    reward_radius: jnp.ndarray = traced.field("reward.radius")
+    failure_threshold: jnp.ndarray = traced.field("reward.failure_threshold")
+    punish_threshold: jnp.ndarray = traced.field("reward.punish_threshold", none=math.inf)
+    failure_exempt_radius: jnp.ndarray = traced.field("reward.failure_exempt_radius", none=0.0)
+    # r = -punishment on a punished step (1 but in Exp. 4)
+    punishment: jnp.ndarray = traced.field("reward.punishment")
 
 
 def env_params(p) -> EnvParams:
-    """The EnvParams fields of ``p`` (e.g. an :class:`lmnav.params.Params`)."""
-    return EnvParams(**{f.name: getattr(p, f.name) for f in dataclasses.fields(EnvParams)})
+    """The EnvParams of ``p`` (an :class:`lmnav.params.Params`: its ``env``; or EnvParams)."""
+    return p if isinstance(p, EnvParams) else p.env
 
 
 @struct.dataclass

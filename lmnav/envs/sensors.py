@@ -64,7 +64,7 @@ def landmark_channels(pose, xy, dz, kind: str):
 def update(state: SensorState, raw, ray_values, u_noise, groups, p, kind: str):
     """One control step of sensing. raw: (n, 2) channels; ray_values: (n_rays,) in [0, 1];
     u_noise: U(-1, 1) of the noise shape; groups: tuple of ray-index tuples.
-    p: Params with noise, noise_coef, bearing_filter, ray_filter, component_filter, distance_filter.
+    p: EnvParams (lmnav.envs.nav) with noise, noise_coef, bearing_filter, ray_filter, component_filter, distance_filter.
     Returns (new state, Observation).
     """
     n = raw.shape[0]

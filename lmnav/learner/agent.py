@@ -20,14 +20,14 @@ trials, the phases that still explore: :class:`lmnav.loop.TaskState`) come in as
 from __future__ import annotations
 
 import os
-from typing import NamedTuple
+from typing import ClassVar, NamedTuple
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
-from lmnav import rbf
+from lmnav import rbf, traced
 from lmnav.learner import actor, critic, exploration, ico as ico_mod, policy
 
 F32 = jnp.float32
@@ -43,6 +43,18 @@ SCATTER_WINDOW = os.environ.get("LMNAV_WINDOW_BLOCK", "") not in ("1", "true", "
 
 def tree_where(c, a, b):
     return jax.tree_util.tree_map(lambda x, y: jnp.where(c, x, y), a, b)
+
+
+@struct.dataclass
+class LearningParams:
+    """The critic's and actor's traced parameters (``params.learning``; config section ``learning``)."""
+
+    section: ClassVar[str] = "learning"
+    gamma: jnp.ndarray = traced.field()
+    critic_lr: jnp.ndarray = traced.field(alias="lambda")
+    actor_lr: jnp.ndarray = traced.field(alias="eta")
+    actor_clip: jnp.ndarray = traced.field(none=float("inf"))  # |a| <= actor_clip
+    sample_clip: jnp.ndarray = traced.field(none=float("inf"))  # e = clip(u_unclipped - a, +-c) (Exp. 4)
 
 
 @struct.dataclass
@@ -130,12 +142,12 @@ class Agent:
         st, p = self.static, params
         n, dims, nph, nl = st.grid.size, st.grid.dims, st.n_phases, st.n_landmarks
         w = jnp.zeros((2, n), F32)
-        vmax, vmin = exploration.init_extrema(nph, vmax=p.vmax_init, vmin=p.vmin_init)
+        vmax, vmin = exploration.init_extrema(nph, vmax=p.exploration.vmax_init, vmin=p.exploration.vmin_init)
         nw = rbf.window_size(st.grid) if self.windowed else n
         return AgentState(
             w=w,
-            opt_c=actor.init_opt_state(self.tx_c, w[0], p.critic_lr),
-            opt_a=actor.init_opt_state(self.tx_a, w[1], p.actor_lr),
+            opt_c=actor.init_opt_state(self.tx_c, w[0], p.learning.critic_lr),
+            opt_a=actor.init_opt_state(self.tx_a, w[1], p.learning.actor_lr),
             pend=jnp.zeros((2, n), F32),
             centre0=jnp.asarray(st.grid.centre_of(0)),
             cand=jnp.zeros((dims,), F32),
@@ -147,7 +159,7 @@ class Agent:
             e_prev=jnp.zeros((), F32),
             u_prev=jnp.zeros((), F32),
             r_prev=jnp.zeros((), F32),
-            phi_expl=p.s0 * exploration.gaussian12(key),
+            phi_expl=p.exploration.s0 * exploration.gaussian12(key),
             vmax=vmax,
             vmin=vmin,
             ico=ico_mod.init(),
@@ -210,7 +222,7 @@ class Agent:
         def masked(x):
             return x if gate is None else jnp.where(gate, x, jnp.asarray(-0.0, x.dtype))
         failure, stepnumber, x, r = pc.failure, sc.stepnumber, pc.x, pc.r
-        phi_expl = jnp.where(pc.advance, p.s0 * g_seed, ag.phi_expl)
+        phi_expl = jnp.where(pc.advance, p.exploration.s0 * g_seed, ag.phi_expl)
         ph = jnp.minimum(pc.sd, nph - 1)
         # 6. ICO ------------------------------------------------------------------------------
         test = (sc.epoch % st.test_every) == 0
@@ -218,23 +230,23 @@ class Agent:
         if st.ico_blackout > 0:
             evaluate = evaluate & (stepnumber > st.ico_blackout) & ~failure
         ico_out, ico_learned, ico_state = ico_mod.step(
-            ag.ico, pc.d_seq, pc.theta[seq], ag.theta_prev[seq], pc.sd, sc.explore_on, test, evaluate, p,
+            ag.ico, pc.d_seq, pc.theta[seq], ag.theta_prev[seq], pc.sd, sc.explore_on, test, evaluate, p.ico,
             sign=st.bearing_sign, lock_release=st.ico_lock_release, old_input=st.ico_old_input,
             learn_in_test=st.ico_learn_in_test, rule=st.ico_rule, gate=st.ico_learn_gate)
         # 7. network, exploration, bind ---------------------------------------------------------
         idx, phi = self.features(x, ag.centre0)
         out = self.readout(ag.w, idx, phi)
         v_t = out[0]
-        a_t = jnp.clip(out[1], -p.actor_clip, p.actor_clip)
+        a_t = jnp.clip(out[1], -p.learning.actor_clip, p.learning.actor_clip)
         eps, phi_expl, vmx, vmn, m = exploration.step(
-            phi_expl, g, p.value_scale * ag.v_prev, ag.vmax[ph], ag.vmin[ph], p,
+            phi_expl, g, p.exploration.value_scale * ag.v_prev, ag.vmax[ph], ag.vmin[ph], p.exploration,
             form=st.expl_form, update_before=st.expl_update_before, white=st.expl_white)
-        u_raw = policy.bind_unclipped(a_t, eps, ico_out, ico_out != 0.0, test, ~sc.explore_on[ph], sc.epoch, p,
+        u_raw = policy.bind_unclipped(a_t, eps, ico_out, ico_out != 0.0, test, ~sc.explore_on[ph], sc.epoch, p.bind,
                                       parity=st.parity)
-        u = jnp.clip(u_raw, -p.final_clip, p.final_clip)
+        u = jnp.clip(u_raw, -p.bind.final_clip, p.bind.final_clip)
         # the actor sample e_t: u - a (u after the final clip), or (learning.sample_clip, Exp. 4)
         # clip(u - a, +-c) with u before the final clip
-        e_t = jnp.clip(u_raw - a_t, -p.sample_clip, p.sample_clip) if st.sample_unclipped else u - a_t
+        e_t = jnp.clip(u_raw - a_t, -p.learning.sample_clip, p.learning.sample_clip) if st.sample_unclipped else u - a_t
         # 8. learning sample --------------------------------------------------------------------
         learn = ~failure & (stepnumber >= st.learn_from_step) & sc.act
         if not st.learn_in_test:
@@ -242,7 +254,7 @@ class Agent:
         if not st.learn_when_explore_off:
             learn = learn & sc.explore_on[ph]
         r_td = ag.r_prev if st.td_previous_reward else r
-        delta = critic.td_error(r_td, v_t, ag.v_prev, p.gamma)
+        delta = critic.td_error(r_td, v_t, ag.v_prev, p.learning.gamma)
         delta_p = actor.cacla_value(r_td, v_t, ag.v_prev)
         inc_c = critic.increment(delta, ag.phi_prev, learn)
         inc_a, gated = actor.increment(delta_p, ag.e_prev, ag.phi_prev, learn)
@@ -251,7 +263,7 @@ class Agent:
         if st.online and self.plain_sgd and idx_prev is not None:
             # plain SGD: w + lr * inc at the window's units only (the same arithmetic as the
             # optax sgd transformation applied to the dense increment, without touching all N)
-            lr = jnp.stack([p.critic_lr, p.actor_lr])[:, None]
+            lr = jnp.stack([p.learning.critic_lr, p.learning.actor_lr])[:, None]
             w = self.accumulate(w, idx_prev, masked(lr * jnp.stack([inc_c, inc_a])))
             diverged = diverged | ~(jnp.all(jnp.isfinite(v_t)) & jnp.isfinite(a_t))
         elif st.online:
@@ -265,10 +277,10 @@ class Agent:
         elif st.sequential_replay:
             # replay this sample now against the shadow weights (== the in-order replay at trial end)
             sh = self.readout(pend, idx_prev, ag.phi_prev)
-            delta_s = r_td + p.gamma * v_t - sh[0]  # target r + gamma V_t (frozen) minus the current V
-            e_s = ag.u_prev - jnp.clip(sh[1], -p.actor_clip, p.actor_clip)
-            inc_s = jnp.stack([p.critic_lr * critic.increment(delta_s, ag.phi_prev, learn),
-                               p.actor_lr * jnp.where(gated, e_s, 0.0) * ag.phi_prev])
+            delta_s = r_td + p.learning.gamma * v_t - sh[0]  # target r + gamma V_t (frozen) minus the current V
+            e_s = ag.u_prev - jnp.clip(sh[1], -p.learning.actor_clip, p.learning.actor_clip)
+            inc_s = jnp.stack([p.learning.critic_lr * critic.increment(delta_s, ag.phi_prev, learn),
+                               p.learning.actor_lr * jnp.where(gated, e_s, 0.0) * ag.phi_prev])
             pend = self.accumulate(pend, idx_prev, masked(inc_s))
         else:
             pend = self.accumulate(pend, idx_prev, masked(jnp.stack([inc_c, inc_a])))
@@ -305,14 +317,14 @@ class Agent:
             centre0 = jnp.where(ended & (epoch == st.first_epoch) & ag.cand_set, ag.cand, centre0)
         key, k_seed = jax.random.split(key)
         v_prev = jnp.zeros((), F32) if st.reset_value_prev else ag.v_prev
-        phi_expl, vmax, vmin = p.s0 * exploration.gaussian12(k_seed), ag.vmax, ag.vmin
+        phi_expl, vmax, vmin = p.exploration.s0 * exploration.gaussian12(k_seed), ag.vmax, ag.vmin
         if st.reset_step_evaluations == 2:
             # exploration.reset_step_evaluations (Exp. 4): the NIMM reset branch evaluates the
             # exploration once more after the re-seed, on phase 0 with the same V_{t-1}/100 as the
             # step's own evaluation: Phi advances one extra step with a fresh Gaussian
             key, k_extra = jax.random.split(key)
             _, phi_expl, vmx0, vmn0, _ = exploration.step(
-                phi_expl, exploration.gaussian12(k_extra), p.value_scale * v_prev, vmax[0], vmin[0], p,
+                phi_expl, exploration.gaussian12(k_extra), p.exploration.value_scale * v_prev, vmax[0], vmin[0], p.exploration,
                 form=st.expl_form, update_before=st.expl_update_before, white=st.expl_white)
             vmax, vmin = vmax.at[0].set(vmx0), vmin.at[0].set(vmn0)
         agent = ag.replace(

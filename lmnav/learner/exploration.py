@@ -8,8 +8,30 @@ never reset). Eq. 7: eps = zeta m Phi; Eq. 10: eps = zeta m^2 Phi, with (Exp. 2)
 state-dependent gain k = clip(gain * m, gain_min, 1). eps is clipped to +-clip.
 """
 
+from typing import ClassVar
+
 import jax
 import jax.numpy as jnp
+from flax import struct
+
+from lmnav import traced
+
+
+@struct.dataclass
+class Params:
+    """The exploration unit's traced parameters (``params.exploration``; config section ``exploration``)."""
+
+    section: ClassVar[str] = "exploration"
+    zeta: jnp.ndarray = traced.field(alias="zeta")  # amplitude
+    gain: jnp.ndarray = traced.field()  # low-pass gain k of Phi
+    gain_min: jnp.ndarray = traced.field(none=-1.0)  # state-dependent gain's floor; < 0: fixed gain
+    s0: jnp.ndarray = traced.field()  # Phi's re-seed scale
+    v1_scale: jnp.ndarray = traced.field()
+    v0_scale: jnp.ndarray = traced.field()
+    value_scale: jnp.ndarray = traced.field()  # v = value_scale * V_{t-1}
+    clip: jnp.ndarray = traced.field()  # |eps| <= clip
+    vmax_init: jnp.ndarray = traced.field()  # initial running extrema of the scaled V, per phase
+    vmin_init: jnp.ndarray = traced.field()
 
 
 def gaussian12(key, shape=()):
@@ -35,7 +57,7 @@ def step(phi_prev, g, v, vmax_p, vmin_p, p, *, form: str, update_before: bool, w
     """One exploration step for the current phase.
 
     Args: Phi_{t-1}, a fresh Gaussian g, v = value_scale * V_{t-1}, the phase's Vmax/Vmin, and
-    ``p`` (Params: zeta, expl_gain, expl_gain_min, v1_scale, v0_scale, expl_clip).
+    ``p`` (:class:`Params`: zeta, gain, gain_min, v1_scale, v0_scale, clip).
     Returns (eps, Phi_t, Vmax', Vmin', m).
     """
     nmax, nmin = jnp.maximum(vmax_p, v), jnp.minimum(vmin_p, v)
@@ -43,8 +65,8 @@ def step(phi_prev, g, v, vmax_p, vmin_p, p, *, form: str, update_before: bool, w
         m = amplitude(v, nmax, nmin, p.v1_scale, p.v0_scale)
     else:
         m = amplitude(v, vmax_p, vmin_p, p.v1_scale, p.v0_scale)
-    k = jnp.where(p.expl_gain_min >= 0.0, jnp.clip(p.expl_gain * m, p.expl_gain_min, 1.0), p.expl_gain)
+    k = jnp.where(p.gain_min >= 0.0, jnp.clip(p.gain * m, p.gain_min, 1.0), p.gain)
     phi = g if white else (1.0 - k) * g + k * phi_prev
     amp = m * m if form == "eq10" else m
-    eps = jnp.clip(p.zeta * amp * phi, -p.expl_clip, p.expl_clip)
+    eps = jnp.clip(p.zeta * amp * phi, -p.clip, p.clip)
     return eps, phi, nmax, nmin, m

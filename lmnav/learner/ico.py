@@ -15,9 +15,28 @@ Learning (code rule "abs"): w1 += mu * | |theta_t| - |theta_old| | * |theta_t| w
 ignores the ICO output (u = a), and the spec's gate still lets w1 learn (docs/fidelity.md).
 """
 
+from typing import ClassVar
+
 import jax
 import jax.numpy as jnp
 from flax import struct
+
+from lmnav import traced
+
+
+@struct.dataclass
+class Params:
+    """The ICO unit's traced parameters (``params.ico``; config section ``ico``)."""
+
+    section: ClassVar[str] = "ico"
+    enabled: jnp.ndarray = traced.field()  # 1.0 / 0.0
+    mu: jnp.ndarray = traced.field(alias="mu")  # learning rate of w1
+    predictive_range: jnp.ndarray = traced.field()  # P
+    reflex_range: jnp.ndarray = traced.field()  # R
+    lock_range: jnp.ndarray = traced.field()  # L
+    theta_min: jnp.ndarray = traced.field()
+    w0: jnp.ndarray = traced.field()  # fixed reflex weight
+    clip: jnp.ndarray = traced.field()
 
 
 @struct.dataclass
@@ -41,19 +60,18 @@ def step(s: ICOState, d, theta, theta_prev, sd, explore_on, test, evaluate, p, *
 
     d, theta, theta_prev: (n_targets,) distances (sensor units), ICO bearings now and one step
     earlier. sd: current subgoal index; explore_on: (n_targets,) bool; test: test trial;
-    evaluate: False holds the previous output and state (AMOS blackout). p: Params with
-    ico_enabled, mu, ico_P, ico_R, ico_L, theta_min, w0, ico_clip.
+    evaluate: False holds the previous output and state (AMOS blackout). p: :class:`Params`.
     Returns (ico, learned: bool, new state).
     """
-    enabled = p.ico_enabled > 0.5
-    in_p = d < p.ico_P
+    enabled = p.enabled > 0.5
+    in_p = d < p.predictive_range
     any_in = jnp.logical_and(jnp.any(in_p), enabled)
     dm = jnp.where(in_p, d, jnp.inf)
     idx = jnp.argmin(dm).astype(jnp.int32)
     dn = dm[idx]
     th = theta[idx]
     ath = jnp.abs(th)
-    near = jnp.logical_and(any_in, dn < p.ico_L)
+    near = jnp.logical_and(any_in, dn < p.lock_range)
     if lock_release == "out_of_range":
         locked = jnp.logical_and(jnp.logical_or(s.locked, near), any_in)
     elif lock_release == "index_change":
@@ -63,12 +81,12 @@ def step(s: ICOState, d, theta, theta_prev, sd, explore_on, test, evaluate, p, *
         changed = jnp.logical_or(~any_in, idx != s.index)
         locked = jnp.logical_and(jnp.logical_or(jnp.logical_and(s.locked, ~changed), near), any_in)
     active = jnp.logical_and(any_in, ~locked)
-    reflex = (dn < p.ico_R).astype(th.dtype)
+    reflex = (dn < p.reflex_range).astype(th.dtype)
     out = sign * jnp.sign(th) * (s.w1 * ath + p.w0 * ath * reflex)
-    out = jnp.where(active, jnp.clip(out, -p.ico_clip, p.ico_clip), 0.0)
+    out = jnp.where(active, jnp.clip(out, -p.clip, p.clip), 0.0)
 
     old = jnp.abs(theta_prev[idx]) if old_input == "same_landmark" else s.old_input
-    learn = (active & (dn < p.ico_R) & (ath > p.theta_min) & (idx >= sd) & explore_on[idx])
+    learn = (active & (dn < p.reflex_range) & (ath > p.theta_min) & (idx >= sd) & explore_on[idx])
     if not learn_in_test:
         learn = learn & ~test
     if gate == "current_phase":

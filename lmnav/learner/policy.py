@@ -10,11 +10,28 @@ Parity "code": even E explores only, odd E adds exploration to the actor. Parity
 (Algorithm 1 as printed): even E adds, odd E explores only.
 """
 
+from typing import ClassVar
+
 import jax.numpy as jnp
+from flax import struct
+
+from lmnav import traced
+
+INF = float("inf")
+
+
+@struct.dataclass
+class Params:
+    """The final output unit's traced parameters (``params.bind``; config section ``bind``)."""
+
+    section: ClassVar[str] = "bind"
+    final_clip: jnp.ndarray = traced.field(none=INF)
+    explore_only_clip: jnp.ndarray = traced.field(none=INF)
+    explore_add_clip: jnp.ndarray = traced.field(none=INF)
 
 
 def bind(a, eps, ico, ico_active, test, explore_off, epoch, p, *, parity: str = "code"):
-    """Final action u (scalar). p: Params with explore_only_clip, explore_add_clip, final_clip."""
+    """Final action u (scalar). p: :class:`Params` (explore_only_clip, explore_add_clip, final_clip)."""
     u = bind_unclipped(a, eps, ico, ico_active, test, explore_off, epoch, p, parity=parity)
     return jnp.clip(u, -p.final_clip, p.final_clip)
 
