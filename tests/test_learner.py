@@ -1,13 +1,14 @@
 """Hand-computed cases for each learning unit (spec §1.6, §1.7)."""
 
-from types import SimpleNamespace as NS
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from lmnav.config import load_config
 from lmnav.learner import actor, critic, exploration, ico, policy
+from lmnav.params import params_from_config
 
 INF = float("inf")
 
@@ -52,10 +53,16 @@ def test_sgd_transformation_applies_lr_times_increment_and_lr_is_traced():
     assert float(w3[0]) > 0 > float(w3[1])
 
 
+def _group(name, values):
+    """A unit's params: these hand values over Exp. 1's (so a new traced field gets its default)."""
+    g = getattr(params_from_config(load_config("exp1")), name)
+    return g.replace(**{k: jnp.float32(v) for k, v in values.items()})
+
+
 def _ep(**kw):
     base = dict(zeta=0.5, gain=0.996, gain_min=-1.0, v1_scale=1.0, v0_scale=0.0, clip=0.4)
     base.update(kw)
-    return NS(**{k: jnp.float32(v) for k, v in base.items()})
+    return _group("exploration", base)
 
 
 def test_exploration_amplitude_eq7_exp1():
@@ -93,7 +100,7 @@ def _ip(**kw):
     base = dict(enabled=1.0, mu=0.4, predictive_range=0.06, reflex_range=0.023, lock_range=0.008, theta_min=0.05, w0=1.0,
                 clip=0.4)
     base.update(kw)
-    return NS(**{k: jnp.float32(v) for k, v in base.items()})
+    return _group("ico", base)
 
 
 def _ico(s, d, th, thp, sd=0, on=(True, True, True), test=False, **kw):
@@ -164,7 +171,7 @@ def test_ico_lock_nimm_and_amos():
 def _bp(**kw):
     base = dict(explore_only_clip=INF, explore_add_clip=INF, final_clip=0.4)
     base.update(kw)
-    return NS(**{k: jnp.float32(v) for k, v in base.items()})
+    return _group("bind", base)
 
 
 @pytest.mark.parametrize("epoch,test,off,ico_on,expected", [
