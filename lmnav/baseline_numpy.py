@@ -316,9 +316,9 @@ class NumpyAgent:
             ag.phi_prev = dense
         else:
             ag.phi_prev = arr(a.phi_prev)
-        ag.v_prev, ag.e_prev, ag.r_prev, ag.phi_expl = f(a.v_prev), f(a.e_prev), f(a.r_prev), f(a.phi_expl)
+        ag.v_prev, ag.e_prev, ag.r_prev, ag.phi_expl = f(a.v_prev), f(a.e_prev), f(a.r_prev), f(a.expl.phi)
         ag.u_prev = f(getattr(a, "u_prev", 0.0))
-        ag.vmax, ag.vmin = arr(a.vmax), arr(a.vmin)
+        ag.vmax, ag.vmin = arr(a.expl.vmax), arr(a.expl.vmin)
         ag.ico_w1, ag.ico_locked, ag.ico_index = f(a.ico.w1), bool(a.ico.locked), int(a.ico.index)
         ag.ico_old, ag.ico_out = f(a.ico.old_input), f(a.ico.out)
         ag.theta_prev = arr(a.theta_prev)

@@ -135,11 +135,11 @@ def test_input_scale_multiplies_the_signal():
 
 def test_initial_extrema_and_first_amplitude():
     cfg, st, p, body, k, s = _setup()
-    np.testing.assert_array_equal(np.asarray(s.agent.vmax), np.full(11, 0.01, np.float32))
-    np.testing.assert_array_equal(np.asarray(s.agent.vmin), np.full(11, -0.01, np.float32))
+    np.testing.assert_array_equal(np.asarray(s.agent.expl.vmax), np.full(11, 0.01, np.float32))
+    np.testing.assert_array_equal(np.asarray(s.agent.expl.vmin), np.full(11, -0.01, np.float32))
     # V_{t-1}/100 = 0.002: V1 = 0.01 / 2, V0 = -0.01 / 2, m = (0.005 - 0.002) / 0.01 = 0.3
     eps, phi, vmx, vmn, m = exploration.step(jnp.float32(0.5), jnp.float32(1.0), jnp.float32(0.002),
-                                             s.agent.vmax[0], s.agent.vmin[0], p.exploration, form="eq7", update_before=True)
+                                             s.agent.expl.vmax[0], s.agent.expl.vmin[0], p.exploration, form="eq7", update_before=True)
     assert float(m) == pytest.approx(0.3, rel=1e-6)
     assert float(phi) == pytest.approx(0.008 * 1.0 + 0.992 * 0.5, rel=1e-6)
     assert float(eps) == pytest.approx(0.15 * 0.3 * float(phi), rel=1e-6)
@@ -230,8 +230,8 @@ def test_reset_step_evaluates_exploration_twice():
         if n_eval == 2:  # in float32 as the kernel: 1 - 0.992f = 0.00800002
             key, k_extra = jax.random.split(key)
             phi = (f(1) - f(0.992)) * f(gauss(k_extra)) + f(0.992) * phi
-            assert float(s1.agent.vmax[0]) == pytest.approx(0.03)  # 3.0 / 100 > 0.01
+            assert float(s1.agent.expl.vmax[0]) == pytest.approx(0.03)  # 3.0 / 100 > 0.01
         else:
-            assert float(s1.agent.vmax[0]) == np.float32(0.01)
-        assert float(s1.agent.phi_expl) == pytest.approx(phi, rel=1e-6, abs=1e-7)
+            assert float(s1.agent.expl.vmax[0]) == np.float32(0.01)
+        assert float(s1.agent.expl.phi) == pytest.approx(phi, rel=1e-6, abs=1e-7)
         assert np.array_equal(np.asarray(s1.key), np.asarray(key))

@@ -82,7 +82,7 @@ def test_value_prev_at_trial_start(name, over, kept):
     assert float(s1.agent.e_prev) == 0.0 and int(s1.task.stepnumber) == 0
     v = float(p.exploration.value_scale) * 37.5  # step 0 sees V/100 = 0.375 above phase 0's Vmax (0.001)
     s2, m = jax.jit(k.control)(s1, p)
-    assert float(s2.agent.vmax[0]) == pytest.approx(v if kept else 0.001)
+    assert float(s2.agent.expl.vmax[0]) == pytest.approx(v if kept else 0.001)
 
 
 def test_batch_update_applies_pending_at_trial_end_only():

@@ -54,7 +54,7 @@ def _run_parity(st, p, body, s, n_steps, pend_atol=TOL):
         mn = ag.step_jax_rng()
         counts["batch_updates"] += int(not np.array_equal(w_before, ag.w))
         mj, pend, w, w1, phi_expl = jax.device_get(
-            (m, s.agent.pend, s.agent.w, s.agent.ico.w1, s.agent.phi_expl))
+            (m, s.agent.pend, s.agent.w, s.agent.ico.w1, s.agent.expl.phi))
         # the trial-start and phase re-seeds of Phi consume the same draws (jax_draws)
         assert abs(float(phi_expl) - float(ag.phi_expl)) <= TOL, (i, "phi_expl")
         for k in SCALARS:

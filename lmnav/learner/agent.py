@@ -74,10 +74,8 @@ class AgentState:
     e_prev: jnp.ndarray
     u_prev: jnp.ndarray  # u_{t-1}: the action taken (the actor's target in sequential replay)
     r_prev: jnp.ndarray
-    phi_expl: jnp.ndarray  # exploration low-pass state Phi
-    vmax: jnp.ndarray  # (n_phases,)
-    vmin: jnp.ndarray  # (n_phases,)
-    ico: ico_mod.ICOState
+    expl: exploration.State  # the exploration unit's: Phi and the per-phase running extrema
+    ico: ico_mod.ICOState  # the ICO unit's
     theta_prev: jnp.ndarray  # (n_landmarks,) previous step's theta~
 
 
@@ -142,7 +140,6 @@ class Agent:
         st, p = self.static, params
         n, dims, nph, nl = st.grid.size, st.grid.dims, st.n_phases, st.n_landmarks
         w = jnp.zeros((2, n), F32)
-        vmax, vmin = exploration.init_extrema(nph, vmax=p.exploration.vmax_init, vmin=p.exploration.vmin_init)
         nw = rbf.window_size(st.grid) if self.windowed else n
         return AgentState(
             w=w,
@@ -159,9 +156,7 @@ class Agent:
             e_prev=jnp.zeros((), F32),
             u_prev=jnp.zeros((), F32),
             r_prev=jnp.zeros((), F32),
-            phi_expl=p.exploration.s0 * exploration.gaussian12(key),
-            vmax=vmax,
-            vmin=vmin,
+            expl=exploration.init(key, nph, p.exploration),
             ico=ico_mod.init(),
             theta_prev=jnp.zeros((nl,), F32),
         )
@@ -222,7 +217,7 @@ class Agent:
         def masked(x):
             return x if gate is None else jnp.where(gate, x, jnp.asarray(-0.0, x.dtype))
         failure, stepnumber, x, r = pc.failure, sc.stepnumber, pc.x, pc.r
-        phi_expl = jnp.where(pc.advance, p.exploration.s0 * g_seed, ag.phi_expl)
+        phi_expl = jnp.where(pc.advance, p.exploration.s0 * g_seed, ag.expl.phi)
         ph = jnp.minimum(pc.sd, nph - 1)
         # 6. ICO ------------------------------------------------------------------------------
         test = (sc.epoch % st.test_every) == 0
@@ -239,7 +234,7 @@ class Agent:
         v_t = out[0]
         a_t = jnp.clip(out[1], -p.learning.actor_clip, p.learning.actor_clip)
         eps, phi_expl, vmx, vmn, m = exploration.step(
-            phi_expl, g, p.exploration.value_scale * ag.v_prev, ag.vmax[ph], ag.vmin[ph], p.exploration,
+            phi_expl, g, p.exploration.value_scale * ag.v_prev, ag.expl.vmax[ph], ag.expl.vmin[ph], p.exploration,
             form=st.expl_form, update_before=st.expl_update_before, white=st.expl_white)
         u_raw = policy.bind_unclipped(a_t, eps, ico_out, ico_out != 0.0, test, ~sc.explore_on[ph], sc.epoch, p.bind,
                                       parity=st.parity)
@@ -289,8 +284,9 @@ class Agent:
             w=w, opt_c=opt_c, opt_a=opt_a, pend=pend,
             cand=jnp.where(learn & ~ag.cand_set, ag.x_prev, ag.cand), cand_set=ag.cand_set | learn,
             x_prev=x, phi_prev=phi, idx_prev=ag.idx_prev if idx is None else idx, v_prev=v_t, e_prev=e_t, u_prev=u,
-            r_prev=r, phi_expl=phi_expl, vmax=self.put_phase(ag.vmax, ph, vmx), vmin=self.put_phase(ag.vmin, ph, vmn),
-            ico=ico_state, theta_prev=pc.theta)
+            r_prev=r, ico=ico_state, theta_prev=pc.theta,
+            expl=exploration.State(phi=phi_expl, vmax=self.put_phase(ag.expl.vmax, ph, vmx),
+                                   vmin=self.put_phase(ag.expl.vmin, ph, vmn)))
         return StepOut(u=u, a=a_t, v=v_t, eps=eps, ico=ico_out, delta=delta, m=m, learn=learn, gated=gated,
                        ico_learned=ico_learned, diverged=diverged), agent
 
@@ -317,7 +313,7 @@ class Agent:
             centre0 = jnp.where(ended & (epoch == st.first_epoch) & ag.cand_set, ag.cand, centre0)
         key, k_seed = jax.random.split(key)
         v_prev = jnp.zeros((), F32) if st.reset_value_prev else ag.v_prev
-        phi_expl, vmax, vmin = p.exploration.s0 * exploration.gaussian12(k_seed), ag.vmax, ag.vmin
+        phi_expl, vmax, vmin = p.exploration.s0 * exploration.gaussian12(k_seed), ag.expl.vmax, ag.expl.vmin
         if st.reset_step_evaluations == 2:
             # exploration.reset_step_evaluations (Exp. 4): the NIMM reset branch evaluates the
             # exploration once more after the re-seed, on phase 0 with the same V_{t-1}/100 as the
@@ -332,5 +328,5 @@ class Agent:
             pend=w if st.sequential_replay else jnp.zeros_like(ag.pend), centre0=centre0,
             x_prev=jnp.zeros_like(ag.x_prev), u_prev=jnp.zeros((), F32),
             phi_prev=jnp.zeros_like(ag.phi_prev), e_prev=jnp.zeros((), F32),
-            v_prev=v_prev, r_prev=jnp.zeros((), F32), phi_expl=phi_expl, vmax=vmax, vmin=vmin)
+            v_prev=v_prev, r_prev=jnp.zeros((), F32), expl=exploration.State(phi=phi_expl, vmax=vmax, vmin=vmin))
         return agent, key

@@ -34,6 +34,22 @@ class Params:
     vmin_init: jnp.ndarray = traced.field()
 
 
+@struct.dataclass
+class State:
+    """The exploration unit's state (``AgentState.expl``): Phi and the per-phase running extrema
+    of the scaled value."""
+
+    phi: jnp.ndarray  # the low-pass state Phi
+    vmax: jnp.ndarray  # (n_phases,)
+    vmin: jnp.ndarray  # (n_phases,)
+
+
+def init(key, n_phases, p: Params) -> State:
+    """Phi_0 = s0 * gaussian12(key); the extrema at vmax_init / vmin_init."""
+    vmax, vmin = init_extrema(n_phases, vmax=p.vmax_init, vmin=p.vmin_init)
+    return State(phi=p.s0 * gaussian12(key), vmax=vmax, vmin=vmin)
+
+
 def gaussian12(key, shape=()):
     """The authors' Gaussian: sum of 12 U(0,1) minus 6 (mean 0, variance 1)."""
     return jnp.sum(jax.random.uniform(key, shape + (12,)), axis=-1) - 6.0
