@@ -26,6 +26,11 @@ v(0) = 1.128 m/s, v(0.2) = 1.133, v(0.27) = 1.141, v(0.4) = 1.218 m/s; k = 4.200
 4.200 (0.1), 4.198 (0.2), 4.206 (0.27), 3.92 (0.4), the same for -u; drift 0.000 rad/s; rise
 time 0.225 s to 95 % (0.214 s to 90 %).
 
+``--lag N`` (with ``--config exp4``: the control period 0.04 s) measures the start from rest after
+a teleport, MJX against the kinematic stand-in (its ``robot.speed_lag`` and with no lag): the path
+length and heading after each of the first N control steps at u = 0 and at the held commands
+u = +-0.2, and the deficit against driving at the steady speed and yaw rate from t = 0.
+
 ``--bench`` also times one control step (step + rays) in the full Exp. 1 arena at 1 and 60
 lanes and prints the compile times (2-core CPU: ~0.2-0.4 ms at 1 lane, ~2.7 ms at 60 lanes).
 
@@ -103,6 +108,77 @@ def rise_time(speed, v_ss, dt: float, frac: float = 0.95):
     return float(t[i - 1] + (frac * v_ss - a) / (b - a) * dt)
 
 
+def lag_table(config: str, us=(0.0, 0.2, -0.2), n_steps: int = 15, steady_s: float = 3.0):
+    """The start from rest (a teleport), MJX vs the kinematic body with and without its speed lag.
+
+    Returns dict name -> (path (n_steps + 1, lanes) m, heading change (n_steps + 1, lanes) rad)
+    for "mjx", "kinematic" (robot.speed_lag of ``config``) and "instant" (speed_lag 0), plus
+    "steady": (v m/s, yaw rate rad/s per lane) of MJX over the last second of ``steady_s``."""
+    from lmnav.config import apply_overrides
+    from lmnav.envs import physics as phys
+    from lmnav.envs.mjx_nimm import make_mjx_nimm_body
+    from lmnav.params import params_from_config
+
+    st = calibration_static(config)
+    n_long = max(int(round(steady_s / st.dt)), n_steps)
+    out = {}
+    poses = drive(make_mjx_nimm_body(st), us, n_long)
+    res, _ = measure(poses, list(us), st.dt)
+    out["steady"] = (np.array([res[u][0] for u in us]), np.array([res[u][1] for u in us]))
+    for name, lag in (("mjx", None), ("kinematic", load_config(config).robot.speed_lag), ("instant", 0.0)):
+        if lag is not None:
+            cfg = apply_overrides(load_config(config), [f"robot.speed_lag={lag}"])
+            stk = dataclasses.replace(static_from_config(cfg), start=st.start, obstacles=st.obstacles)
+            body, p = phys.make_body(stk), params_from_config(cfg)
+            poses = drive(_with_params(body, p), us, n_steps)
+        seg = np.linalg.norm(np.diff(poses[: n_steps + 1, :, :2], axis=0), axis=-1)
+        path = np.concatenate([np.zeros((1, len(us))), np.cumsum(seg, axis=0)], 0)
+        psi = np.unwrap(poses[: n_steps + 1, :, 2], axis=0)
+        out[name] = (path, psi - psi[0])
+    return out
+
+
+class _with_params:
+    """A kinematic body whose step(state, u, go) uses fixed params (the MJX call signature)."""
+
+    def __init__(self, body, p):
+        self.body, self.p = body, p
+
+    def init(self, key=None):
+        return self.body.init()
+
+    def step(self, state, u, go):
+        return self.body.step(state, u, go, self.p)
+
+    def pose(self, state):
+        return self.body.pose(state)
+
+
+def print_lag(config: str, n_steps: int, us=(0.0, 0.2, -0.2)):
+    t = lag_table(config, us, n_steps)
+    st = calibration_static(config)
+    v, om = t["steady"]
+    print(f"start from rest ({config}, dt {st.dt} s): MJX steady v = {v[0]:.3f} m/s; yaw rate at u = "
+          + ", ".join(f"{u:+.2f}: {o:+.3f} rad/s" for u, o in zip(us, om)))
+    print("path m (deficit) heading change deg (deficit) after n control steps; deficit: steady motion "
+          "from t = 0 minus the value (MJX: its own last-second speed and yaw rate; kinematic: the instant body)")
+    for j, u in enumerate(us):
+        print(f"u = {u:+.2f}")
+        print(f"{'n':>3} " + " ".join(f"{nm:>30}" for nm in ("mjx", "kinematic", "instant")))
+        ip, ih = t["instant"]
+        for n in range(1, n_steps + 1):
+            row = []
+            for nm in ("mjx", "kinematic", "instant"):
+                path, dpsi = t[nm]
+                # each model against its own steady motion: MJX its last-second speed and yaw
+                # rate, the kinematic bodies the instant one (speed x n dt, -turn_rate u n dt)
+                rp, rh = (v[j] * n * st.dt, om[j] * n * st.dt) if nm == "mjx" else (ip[n, j], ih[n, j])
+                row.append(f"{path[n, j]:6.3f} ({rp - path[n, j]:+.3f}) "
+                           f"{np.degrees(dpsi[n, j]):+6.2f} ({np.degrees(rh - dpsi[n, j]):+5.2f})")
+            print(f"{n:3d} " + " ".join(f"{r:>30}" for r in row))
+    return t
+
+
 def check(results, rise):
     """[(name, measured, target, ok)] of every calibrated quantity."""
     rows = []
@@ -166,10 +242,18 @@ def main(argv=None) -> int:
     ap.add_argument("--config", default="exp1", help="NIMM config whose robot and dt are used")
     ap.add_argument("--seconds", type=float, default=3.0, help="drive time per lane (s)")
     ap.add_argument("--bench", action="store_true", help="also time a control step at 1 and 60 lanes")
+    ap.add_argument("--lag", type=int, default=0, metavar="N",
+                    help="only the start from rest: the first N control steps, MJX vs the kinematic speed lag")
     args = ap.parse_args(argv)
     from lmnav.envs.mjx_nimm import make_mjx_nimm_body
 
     config = args.config
+    if args.lag:
+        if not 1 <= args.lag <= 1000:
+            print("--lag: must lie in 1..1000", file=sys.stderr)
+            return 2
+        print_lag(config, args.lag)
+        return 0
     st = calibration_static(config)
     body = make_mjx_nimm_body(st)
     n = int(round(args.seconds / st.dt))

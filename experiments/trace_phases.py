@@ -1,11 +1,12 @@
 """Trace one seed step by step and summarise every (trial, phase): where tests stop, w1, |w_A|,
 the CACLA-gated fraction, the exploration amplitude and the ICO activity per phase.
 
-    python -m experiments.trace_phases exp4 [--lane I] [--trials N] [--set key=value ...] --out DIR
+    python -m experiments.trace_phases exp4 [--lane I | --lanes I,J,...] [--trials N] [--set key=value ...] --out DIR
 
 Runs lane I of the config's first condition (the key of ``experiments.stats``' lane I) alone, one
 ``lmnav.loop.make_step`` per control step inside ``lax.scan`` chunks, for N trials (or until it
-converges). A lane run alone is not bitwise the batched lane (XLA compiles width 1 differently),
+converges). ``--lanes`` traces several lanes one after another with one compile (each lane's
+parameters are an argument of the jitted chunk) and writes DIR/laneI/ for each. A lane run alone is not bitwise the batched lane (XLA compiles width 1 differently),
 so its trial count can differ from the statistics call's after many trials; the dynamics are
 the same algorithm. Writes DIR/phases.csv (one row per trial and phase reached), DIR/tests.csv
 (one row per test trial) and DIR/paths.npz (the pose of every step of every test trial and of
@@ -21,9 +22,9 @@ from pathlib import Path
 
 import numpy as np
 
-from experiments._cli import check_dir_arg, parse_sets, run_guarded
+from experiments._cli import check_dir_arg, fail, parse_sets, run_guarded
 
-FIELDS = ("trial", "test", "mode", "phase", "steps", "end", "eps_abs", "eps_abs_start", "m_mean", "ico_frac",
+FIELDS = ("trial", "test", "mode", "phase", "steps", "end", "x0", "y0", "psi0", "eps_abs", "eps_abs_start", "m_mean", "ico_frac",
           "ico_learned", "gated_frac", "a_abs", "u_abs", "min_dist", "punished", "w1_end", "wa_absmax_end")
 
 
@@ -31,6 +32,7 @@ def build_parser():
     ap = argparse.ArgumentParser(prog="python -m experiments.trace_phases", description=__doc__.split("\n\n")[0])
     ap.add_argument("experiment")
     ap.add_argument("--lane", type=int, default=0, help="seed index within the first condition (default 0)")
+    ap.add_argument("--lanes", type=str, default="", help="comma-separated seed indices (one compile; DIR/laneI each)")
     ap.add_argument("--seed", type=int, default=0, help="base PRNG seed, as experiments.stats --seed")
     ap.add_argument("--trials", type=int, default=200, help="trials to trace (default 200)")
     ap.add_argument("--chunk", type=int, default=20_000, help="control steps per scan chunk")
@@ -42,43 +44,52 @@ def build_parser():
 
 def trace(cfg, lane: int, seed: int, n_trials: int, chunk: int):
     """Per-step records of one lane for n_trials trials: dict of numpy arrays (T,)."""
+    return next(trace_lanes(cfg, [lane], seed, n_trials, chunk))[1:]
+
+
+def trace_lanes(cfg, lanes, seed: int, n_trials: int, chunk: int):
+    """Yield (lane, static, records, trials) for each lane in turn; one jitted chunk for all of
+    them (the lane's parameters are its argument)."""
     import jax
     import jax.numpy as jnp
 
     from lmnav import experiment, loop
 
-    batch = experiment.prepare(cfg, lane + 1, seed, [cfg.conditions[0][0]])
+    batch = experiment.prepare(cfg, max(lanes) + 1, seed, [cfg.conditions[0][0]])
     st = batch.static
-    p = jax.tree_util.tree_map(lambda a: a[lane], batch.params)
     body = loop.make_body(st)
     step = loop.make_step(st, body)
-    s = loop.init_state(st, body, batch.keys[lane], p)
 
-    def f(s, _):
-        pre = s.task
-        s2, m = step(s, p)
-        # the trial a step belongs to: a step that starts a trial (reset pending) runs in the new one
-        epoch = jnp.where(pre.reset_pending & ~loop.is_done(st, s), pre.epoch + 1, pre.epoch)
-        rec = dict(epoch=epoch, sd=s2.task.sd, sd_before=jnp.where(pre.reset_pending, 0, pre.sd),
-                   u=m["u"], a=m["a"], eps=m["eps"], ico=m["ico"], m=m["m"], r=m["r"], learn=m["learn"],
-                   gated=m["learn"] & (m["r"] + m["v"] - s.agent.v_prev > 0), ico_learned=m["ico_learned"],
-                   failure=m["failure"], x=m["pose"][0], y=m["pose"][1], psi=m["pose"][2],
-                   w1=s2.agent.ico.w1, wa=jnp.max(jnp.abs(s2.agent.w[1])), done=loop.is_done(st, s2))
-        return s2, rec
+    def chunk_fn(s, p):
+        def f(s, _):
+            pre = s.task
+            s2, m = step(s, p)
+            # the trial a step belongs to: a step that starts a trial (reset pending) runs in the new one
+            epoch = jnp.where(pre.reset_pending & ~loop.is_done(st, s), pre.epoch + 1, pre.epoch)
+            rec = dict(epoch=epoch, sd=s2.task.sd, sd_before=jnp.where(pre.reset_pending, 0, pre.sd),
+                       u=m["u"], a=m["a"], eps=m["eps"], ico=m["ico"], m=m["m"], r=m["r"], learn=m["learn"],
+                       gated=m["learn"] & (m["r"] + m["v"] - s.agent.v_prev > 0), ico_learned=m["ico_learned"],
+                       failure=m["failure"], x=m["pose"][0], y=m["pose"][1], psi=m["pose"][2],
+                       w1=s2.agent.ico.w1, wa=jnp.max(jnp.abs(s2.agent.w[1])), done=loop.is_done(st, s2))
+            return s2, rec
+        return jax.lax.scan(f, s, None, length=chunk)
 
-    run = jax.jit(lambda s: jax.lax.scan(f, s, None, length=chunk))
-    out = []
-    while True:
-        s, rec = run(s)
-        rec = jax.device_get(rec)
-        out.append(rec)
-        if bool(rec["done"][-1]) or int(rec["epoch"][-1]) >= n_trials + st.first_epoch:
-            break
-    recs = {k: np.concatenate([o[k] for o in out]) for k in out[0]}
-    keep = recs["epoch"] < n_trials + st.first_epoch
-    if recs["done"].any():
-        keep &= np.cumsum(recs["done"]) <= 1
-    return st, {k: v[keep] for k, v in recs.items()}, int(s.task.trials)
+    run = jax.jit(chunk_fn)
+    for lane in lanes:
+        p = jax.tree_util.tree_map(lambda a: a[lane], batch.params)
+        s = loop.init_state(st, body, batch.keys[lane], p)
+        out = []
+        while True:
+            s, rec = run(s, p)
+            rec = jax.device_get(rec)
+            out.append(rec)
+            if bool(rec["done"][-1]) or int(rec["epoch"][-1]) >= n_trials + st.first_epoch:
+                break
+        recs = {k: np.concatenate([o[k] for o in out]) for k in out[0]}
+        keep = recs["epoch"] < n_trials + st.first_epoch
+        if recs["done"].any():
+            keep &= np.cumsum(recs["done"]) <= 1
+        yield lane, st, {k: v[keep] for k, v in recs.items()}, int(s.task.trials)
 
 
 def summarise(cfg, st, recs):
@@ -97,11 +108,18 @@ def summarise(cfg, st, recs):
         for k in np.unique(ph):
             idx = seg[ph == k]
             n = len(idx)
+            if k < reached:
+                end = "switched"
+            elif reached >= st.n_phases:
+                end = "goal"
+            else:  # the phase counter ran out (timeout) or the IR failure ended the trial
+                end = "timeout" if n > st.phase_timeout else "failure"
             dist = np.hypot(recs["x"][idx] - lm[min(k, len(lm) - 1), 0], recs["y"][idx] - lm[min(k, len(lm) - 1), 1])
             learn = recs["learn"][idx]
             rows.append(dict(
-                trial=e, test=int(test), mode=mode, phase=int(k), steps=n,
-                end="switched" if k < reached else ("goal" if reached >= st.n_phases else "trial end"),
+                trial=e, test=int(test), mode=mode, phase=int(k), steps=n, end=end,
+                x0=float(recs["x"][idx[0]]), y0=float(recs["y"][idx[0]]),
+                psi0=float(np.degrees(recs["psi"][idx[0]])),
                 eps_abs=float(np.mean(np.abs(recs["eps"][idx]))), eps_abs_start=float(np.mean(np.abs(recs["eps"][idx[:50]]))),
                 m_mean=float(np.mean(recs["m"][idx])), ico_frac=float(np.mean(recs["ico"][idx] != 0)),
                 ico_learned=int(recs["ico_learned"][idx].sum()),
@@ -115,32 +133,46 @@ def summarise(cfg, st, recs):
     return rows, tests, bounds
 
 
+def write_trace(out: Path, cfg, st, recs, trials: int, keep_paths: str, lane: int) -> None:
+    rows, tests, bounds = summarise(cfg, st, recs)
+    out.mkdir(parents=True, exist_ok=True)
+    with open(out / "phases.csv", "w", newline="") as fh:
+        w = csv.DictWriter(fh, FIELDS)
+        w.writeheader()
+        for r in rows:
+            w.writerow({k: (f"{v:.5g}" if isinstance(v, float) else v) for k, v in r.items()})
+    with open(out / "tests.csv", "w", newline="") as fh:
+        w = csv.DictWriter(fh, ("trial", "reached", "steps", "w1", "wa_absmax"))
+        w.writeheader()
+        for r in tests:
+            w.writerow({k: (f"{v:.5g}" if isinstance(v, float) else v) for k, v in r.items()})
+    keep = {int(t) for t in keep_paths.split(",") if t.strip()}
+    sel = (recs["epoch"] % st.test_every == 0) | np.isin(recs["epoch"], list(keep))
+    np.savez_compressed(out / "paths.npz", **{k: recs[k][sel] for k in ("epoch", "sd", "x", "y", "psi", "u", "a",
+                                                                       "eps", "ico")})
+    print(f"{cfg.name} lane {lane}: {len(set(recs['epoch'].tolist()))} trials traced, "
+          f"converged after {trials if trials > 0 else '-'}; tests (trial: phases reached) "
+          + " ".join(f"{t['trial']}:{t['reached']}" for t in tests), flush=True)
+    print(f"wrote {out}: phases.csv, tests.csv, paths.npz", flush=True)
+
+
 def _main(args) -> int:
     from lmnav.config import load_config
 
     check_dir_arg(args.out, "--out")
     cfg = load_config(args.experiment, parse_sets(args.sets))
+    if args.lanes:
+        try:
+            lanes = sorted({int(t) for t in args.lanes.split(",") if t.strip()})
+        except ValueError:
+            fail(f"--lanes {args.lanes!r}: expected comma-separated lane numbers")
+        if not lanes or lanes[0] < 0:
+            fail("--lanes: expected lane numbers >= 0")
+        for lane, st, recs, trials in trace_lanes(cfg, lanes, args.seed, args.trials, args.chunk):
+            write_trace(args.out / f"lane{lane}", cfg, st, recs, trials, args.keep_paths, lane)
+        return 0
     st, recs, trials = trace(cfg, args.lane, args.seed, args.trials, args.chunk)
-    rows, tests, bounds = summarise(cfg, st, recs)
-    args.out.mkdir(parents=True, exist_ok=True)
-    with open(args.out / "phases.csv", "w", newline="") as fh:
-        w = csv.DictWriter(fh, FIELDS)
-        w.writeheader()
-        for r in rows:
-            w.writerow({k: (f"{v:.5g}" if isinstance(v, float) else v) for k, v in r.items()})
-    with open(args.out / "tests.csv", "w", newline="") as fh:
-        w = csv.DictWriter(fh, ("trial", "reached", "steps", "w1", "wa_absmax"))
-        w.writeheader()
-        for r in tests:
-            w.writerow({k: (f"{v:.5g}" if isinstance(v, float) else v) for k, v in r.items()})
-    keep = {int(t) for t in args.keep_paths.split(",") if t.strip()}
-    sel = (recs["epoch"] % st.test_every == 0) | np.isin(recs["epoch"], list(keep))
-    np.savez_compressed(args.out / "paths.npz", **{k: recs[k][sel] for k in ("epoch", "sd", "x", "y", "psi", "u", "a",
-                                                                            "eps", "ico")})
-    print(f"{cfg.name} lane {args.lane}: {len(set(recs['epoch'].tolist()))} trials traced, "
-          f"converged after {trials if trials > 0 else '-'}; tests (trial: phases reached) "
-          + " ".join(f"{t['trial']}:{t['reached']}" for t in tests))
-    print(f"wrote {args.out}: phases.csv, tests.csv, paths.npz")
+    write_trace(args.out, cfg, st, recs, trials, args.keep_paths, args.lane)
     return 0
 
 
