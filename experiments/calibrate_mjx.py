@@ -115,6 +115,7 @@ def lag_table(config: str, us=(0.0, 0.2, -0.2), n_steps: int = 15, steady_s: flo
     for "mjx", "kinematic" (robot.speed_lag of ``config``) and "instant" (speed_lag 0), plus
     "steady": (v m/s, yaw rate rad/s per lane) of MJX over the last second of ``steady_s``."""
     from lmnav.config import apply_overrides
+    from lmnav.envs import geometry
     from lmnav.envs import physics as phys
     from lmnav.envs.mjx_nimm import make_mjx_nimm_body
     from lmnav.params import params_from_config
@@ -128,9 +129,15 @@ def lag_table(config: str, us=(0.0, 0.2, -0.2), n_steps: int = 15, steady_s: flo
     for name, lag in (("mjx", None), ("kinematic", load_config(config).robot.speed_lag), ("instant", 0.0)):
         if lag is not None:
             cfg = apply_overrides(load_config(config), [f"robot.speed_lag={lag}"])
-            stk = dataclasses.replace(static_from_config(cfg), start=st.start, obstacles=st.obstacles)
+            # the kinematic body keeps the arena's obstacles (its collision code needs at least one);
+            # the start is open space, and n_steps x 4.5 cm stays clear of them (checked below)
+            stk = dataclasses.replace(static_from_config(cfg), start=st.start)
             body, p = phys.make_body(stk), params_from_config(cfg)
             poses = drive(_with_params(body, p), us, n_steps)
+        hit = jax.vmap(lambda px, py: geometry.collides(stk.obstacles, px, py, stk.body_radius))
+        if name == "kinematic" and bool(jnp.any(hit(jnp.asarray(poses[: n_steps + 1, :, 0].ravel()),
+                                                    jnp.asarray(poses[: n_steps + 1, :, 1].ravel())))):
+            raise ValueError(f"--lag {n_steps}: the kinematic body reaches an obstacle of {config}; use fewer steps")
         seg = np.linalg.norm(np.diff(poses[: n_steps + 1, :, :2], axis=0), axis=-1)
         path = np.concatenate([np.zeros((1, len(us))), np.cumsum(seg, axis=0)], 0)
         psi = np.unwrap(poses[: n_steps + 1, :, 2], axis=0)

@@ -24,7 +24,7 @@ import numpy as np
 
 from experiments._cli import check_dir_arg, fail, parse_sets, run_guarded
 
-FIELDS = ("trial", "test", "mode", "phase", "steps", "end", "x0", "y0", "psi0", "eps_abs", "eps_abs_start", "m_mean", "ico_frac",
+FIELDS = ("trial", "test", "mode", "phase", "steps", "end", "x0", "y0", "psi0", "u_held", "psi_hold", "eps_abs", "eps_abs_start", "m_mean", "ico_frac",
           "ico_learned", "gated_frac", "a_abs", "u_abs", "min_dist", "punished", "w1_end", "wa_absmax_end")
 
 
@@ -70,7 +70,8 @@ def trace_lanes(cfg, lanes, seed: int, n_trials: int, chunk: int):
                        u=m["u"], a=m["a"], eps=m["eps"], ico=m["ico"], m=m["m"], r=m["r"], learn=m["learn"],
                        gated=m["learn"] & (m["r"] + m["v"] - s.agent.v_prev > 0), ico_learned=m["ico_learned"],
                        failure=m["failure"], x=m["pose"][0], y=m["pose"][1], psi=m["pose"][2],
-                       w1=s2.agent.ico.w1, wa=jnp.max(jnp.abs(s2.agent.w[1])), done=loop.is_done(st, s2))
+                       w1=s2.agent.ico.w1, wa=jnp.max(jnp.abs(s2.agent.w[1])), done=loop.is_done(st, s2),
+                       motor_u=s.task.motor_u)
             return s2, rec
         return jax.lax.scan(f, s, None, length=chunk)
 
@@ -120,6 +121,10 @@ def summarise(cfg, st, recs):
                 trial=e, test=int(test), mode=mode, phase=int(k), steps=n, end=end,
                 x0=float(recs["x"][idx[0]]), y0=float(recs["y"][idx[0]]),
                 psi0=float(np.degrees(recs["psi"][idx[0]])),
+                # the command applied at the phase's first step (phase 0: the one held over from the
+                # previous trial through the warm-up) and the heading after bind.motor_hold_steps steps
+                u_held=float(recs["motor_u"][idx[0]]),
+                psi_hold=float(np.degrees(recs["psi"][idx[min(st.motor_hold_steps, n - 1)]])),
                 eps_abs=float(np.mean(np.abs(recs["eps"][idx]))), eps_abs_start=float(np.mean(np.abs(recs["eps"][idx[:50]]))),
                 m_mean=float(np.mean(recs["m"][idx])), ico_frac=float(np.mean(recs["ico"][idx] != 0)),
                 ico_learned=int(recs["ico_learned"][idx].sum()),
