@@ -1,7 +1,7 @@
 """Trace one seed step by step and summarise every (trial, phase): where tests stop, w1, |w_A|,
 the CACLA-gated fraction, the exploration amplitude and the ICO activity per phase.
 
-    python -m experiments.trace_phases exp4 [--lane I] [--trials N] [--set key=value ...] --out DIR
+    python -m experiments.trace_phases exp4 [--lane I] [--trials N] [--physics mjx] [--set key=value ...] --out DIR
 
 Runs lane I of the config's first condition (the key of ``experiments.stats``' lane I) alone, one
 ``lmnav.loop.make_step`` per control step inside ``lax.scan`` chunks, for N trials (or until it
@@ -35,22 +35,26 @@ def build_parser():
     ap.add_argument("--trials", type=int, default=200, help="trials to trace (default 200)")
     ap.add_argument("--chunk", type=int, default=20_000, help="control steps per scan chunk")
     ap.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE")
+    from lmnav.envs.physics import BACKENDS, DEFAULT
+
+    ap.add_argument("--physics", choices=tuple(BACKENDS), default=DEFAULT, help="backend of the body (default: %(default)s)")
     ap.add_argument("--keep-paths", type=str, default="", help="comma-separated trial numbers whose path to keep")
     ap.add_argument("--out", type=Path, required=True)
     return ap
 
 
-def trace(cfg, lane: int, seed: int, n_trials: int, chunk: int):
+def trace(cfg, lane: int, seed: int, n_trials: int, chunk: int, physics: str = "kinematic"):
     """Per-step records of one lane for n_trials trials: dict of numpy arrays (T,)."""
     import jax
     import jax.numpy as jnp
 
     from lmnav import experiment, loop
+    from lmnav.envs.physics import make_body
 
     batch = experiment.prepare(cfg, lane + 1, seed, [cfg.conditions[0][0]])
     st = batch.static
     p = jax.tree_util.tree_map(lambda a: a[lane], batch.params)
-    body = loop.make_body(st)
+    body = make_body(st, physics)
     step = loop.make_step(st, body)
     s = loop.init_state(st, body, batch.keys[lane], p)
 
@@ -120,7 +124,7 @@ def _main(args) -> int:
 
     check_dir_arg(args.out, "--out")
     cfg = load_config(args.experiment, parse_sets(args.sets))
-    st, recs, trials = trace(cfg, args.lane, args.seed, args.trials, args.chunk)
+    st, recs, trials = trace(cfg, args.lane, args.seed, args.trials, args.chunk, args.physics)
     rows, tests, bounds = summarise(cfg, st, recs)
     args.out.mkdir(parents=True, exist_ok=True)
     with open(args.out / "phases.csv", "w", newline="") as fh:
