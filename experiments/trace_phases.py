@@ -1,7 +1,7 @@
 """Trace one seed step by step and summarise every (trial, phase): where tests stop, w1, |w_A|,
 the CACLA-gated fraction, the exploration amplitude and the ICO activity per phase.
 
-    python -m experiments.trace_phases exp4 [--lane I | --lanes I,J,...] [--trials N] [--set key=value ...] --out DIR
+    python -m experiments.trace_phases exp4 [--lane I | --lanes I,J,...] [--trials N] [--physics mjx] [--set key=value ...] --out DIR
 
 Runs lane I of the config's first condition (the key of ``experiments.stats``' lane I) alone, one
 ``lmnav.loop.make_step`` per control step inside ``lax.scan`` chunks, for N trials (or until it
@@ -37,27 +37,31 @@ def build_parser():
     ap.add_argument("--trials", type=int, default=200, help="trials to trace (default 200)")
     ap.add_argument("--chunk", type=int, default=20_000, help="control steps per scan chunk")
     ap.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE")
+    from lmnav.envs.physics import BACKENDS, DEFAULT
+
+    ap.add_argument("--physics", choices=tuple(BACKENDS), default=DEFAULT, help="backend of the body (default: %(default)s)")
     ap.add_argument("--keep-paths", type=str, default="", help="comma-separated trial numbers whose path to keep")
     ap.add_argument("--out", type=Path, required=True)
     return ap
 
 
-def trace(cfg, lane: int, seed: int, n_trials: int, chunk: int):
+def trace(cfg, lane: int, seed: int, n_trials: int, chunk: int, physics: str = "kinematic"):
     """Per-step records of one lane for n_trials trials: dict of numpy arrays (T,)."""
-    return next(trace_lanes(cfg, [lane], seed, n_trials, chunk))[1:]
+    return next(trace_lanes(cfg, [lane], seed, n_trials, chunk, physics))[1:]
 
 
-def trace_lanes(cfg, lanes, seed: int, n_trials: int, chunk: int):
+def trace_lanes(cfg, lanes, seed: int, n_trials: int, chunk: int, physics: str = "kinematic"):
     """Yield (lane, static, records, trials) for each lane in turn; one jitted chunk for all of
     them (the lane's parameters are its argument)."""
     import jax
     import jax.numpy as jnp
 
     from lmnav import experiment, loop
+    from lmnav.envs.physics import make_body
 
     batch = experiment.prepare(cfg, max(lanes) + 1, seed, [cfg.conditions[0][0]])
     st = batch.static
-    body = loop.make_body(st)
+    body = make_body(st, physics)
     step = loop.make_step(st, body)
 
     def chunk_fn(s, p):
@@ -173,10 +177,10 @@ def _main(args) -> int:
             fail(f"--lanes {args.lanes!r}: expected comma-separated lane numbers")
         if not lanes or lanes[0] < 0:
             fail("--lanes: expected lane numbers >= 0")
-        for lane, st, recs, trials in trace_lanes(cfg, lanes, args.seed, args.trials, args.chunk):
+        for lane, st, recs, trials in trace_lanes(cfg, lanes, args.seed, args.trials, args.chunk, args.physics):
             write_trace(args.out / f"lane{lane}", cfg, st, recs, trials, args.keep_paths, lane)
         return 0
-    st, recs, trials = trace(cfg, args.lane, args.seed, args.trials, args.chunk)
+    st, recs, trials = trace(cfg, args.lane, args.seed, args.trials, args.chunk, args.physics)
     write_trace(args.out, cfg, st, recs, trials, args.keep_paths, args.lane)
     return 0
 
