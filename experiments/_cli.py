@@ -1,9 +1,77 @@
-"""Shared CLI plumbing: clear one-line errors with exit code 2, no tracebacks."""
+"""Shared CLI plumbing: the common options (declared once), clear one-line errors with exit code 2,
+no tracebacks."""
 
 from __future__ import annotations
 
+import argparse
 import sys
 from pathlib import Path
+
+
+def _physics_choices() -> dict:
+    from lmnav.envs.physics import BACKENDS, DEFAULT
+
+    return dict(choices=BACKENDS, default=DEFAULT, help=f"physics backend: {', '.join(BACKENDS)} (default {DEFAULT})")
+
+
+# The options that several CLIs take, declared once: name -> (flags, argparse keywords). A CLI
+# picks them with add_options(ap, "seeds", ...), changing a default or help where it must.
+OPTIONS = {
+    "experiment": (("experiment",), dict(help="exp1, exp2, exp3 or a path to a YAML task file")),
+    "set": (("--set",), dict(dest="sets", action="append", default=[], metavar="KEY=VALUE",
+                             help="override a config value, e.g. --set exploration.zeta=0.3 (repeatable)")),
+    "seeds": (("--seeds",), dict(type=int, default=None, help="seeds per condition (default: the config's)")),
+    "seed": (("--seed",), dict(type=int, default=0,
+                               help="base PRNG seed: seed i uses fold_in(PRNGKey(SEED), i) (default 0)")),
+    "physics": (("--physics",), _physics_choices),
+    "condition": (("--condition",), dict(action="append", default=None,
+                                         help="run only this condition (repeatable)")),
+    "chunk_steps": (("--chunk-steps",), dict(type=int, default=100_000,
+                                             help="control steps per jitted chunk (default %(default)s)")),
+    "out": (("--out",), dict(type=Path, default=None, metavar="DIR", help="output directory")),
+    "checkpoint_dir": (("--checkpoint-dir",), dict(type=Path, default=None, metavar="DIR",
+                                                   help="save the batched state after every chunk")),
+    "resume": (("--resume",), dict(action="store_true",
+                                   help="continue from the newest checkpoint in --checkpoint-dir")),
+    "devices": (("--devices",), dict(type=int, default=None, help="shard over the first N devices (default: all)")),
+    "no_figures": (("--no-figures",), dict(action="store_true", help="with --out: skip the figures")),
+    "quiet": (("--quiet",), dict(action="store_true", help="no progress output")),
+    "progress_every": (("--progress-every",), dict(
+        type=float, default=10.0, metavar="SECONDS",
+        help="seconds between progress lines when stderr is not a terminal (default 10; 0: every chunk)")),
+    "json": (("--json",), dict(default=None, metavar="OUT", help="write the results as JSON to OUT")),
+    "geometry": (("--geometry",), dict(action="append", default=[], metavar="KEY=VALUE",
+                                       help="override an AmosGeometry field of the MJX hexapod, e.g. walls=plane "
+                                            "(repeatable; see docs/mjx_amos_cost.md)")),
+}
+
+
+def add_options(ap: argparse.ArgumentParser, *names: str, **changes: dict) -> argparse.ArgumentParser:
+    """Add the common options ``names`` (keys of :data:`OPTIONS`) to ``ap``, in that order;
+    ``changes[name]`` overrides that option's argparse keywords (a default, a help)."""
+    for name in names:
+        flags, kw = OPTIONS[name]
+        kw = kw() if callable(kw) else kw
+        ap.add_argument(*flags, **{**kw, **changes.get(name, {})})
+    return ap
+
+
+def parser(module: str, doc: str, *names: str, epilog_from: int = 1, **changes: dict) -> argparse.ArgumentParser:
+    """The parser of ``python -m experiments.MODULE``: the docstring's first paragraph as its
+    description, paragraphs ``epilog_from``.. as its epilog (None: no epilog), and the common
+    options ``names`` (see :func:`add_options`)."""
+    parts = (doc or "").split("\n\n")
+    kw = {} if epilog_from is None else dict(formatter_class=argparse.RawDescriptionHelpFormatter,
+                                               epilog="\n\n".join(parts[epilog_from:]))
+    ap = argparse.ArgumentParser(prog=f"python -m experiments.{module}", description=parts[0], **kw)
+    return add_options(ap, *names, **changes)
+
+
+def load_cfg(args, extra=()):
+    """The config of ``args.experiment`` with every ``--set`` (``args.sets``) and ``extra`` applied."""
+    from lmnav.config import load_config
+
+    return load_config(args.experiment, parse_sets(args.sets) + list(extra))
 
 
 class CLIError(Exception):
@@ -39,15 +107,26 @@ INT_BOUNDS = {
 }
 
 
+# Bounds of the float options, by argparse dest.
+FLOAT_BOUNDS = {"progress_every": 0.0, "budget_s": 0.0}
+
+
 def check_args(args) -> None:
-    """The integer options of any CLI within their bounds (INT_BOUNDS), a one-line error if not,
-    so that no option reaches an int32 conversion or an allocation unchecked."""
+    """The integer options of any CLI within their bounds (INT_BOUNDS), the float ones not
+    negative (FLOAT_BOUNDS), a one-line error if not, so that no option reaches an int32
+    conversion or an allocation unchecked."""
     for name, (lo, hi) in INT_BOUNDS.items():
         v = getattr(args, name, None)
         if v is None or isinstance(v, bool) or not isinstance(v, int):
             continue
+        if v < lo and lo in (0, 1):
+            fail(f"--{name.replace('_', '-')}: must be >= {lo}, got {v:,}")
         if not lo <= v <= hi:
             fail(f"--{name.replace('_', '-')}: must lie in {lo}..{hi:,}, got {v:,}")
+    for name, lo in FLOAT_BOUNDS.items():
+        v = getattr(args, name, None)
+        if isinstance(v, float) and not v >= lo:
+            fail(f"--{name.replace('_', '-')}: must be >= {lo:g} seconds, got {v}")
 
 
 def _nearest_existing(p: Path) -> Path:

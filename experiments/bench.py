@@ -5,7 +5,7 @@
 
 Measures, with compile time kept apart from run time:
 
-* the batched control step (``experiment.Runner(static).chunk`` on an ``experiment.prepare``
+* the batched control step (``runner.Executor(static).chunk`` on an ``experiment.prepare``
   batch) at each lane count: latency (us per batched step) and throughput (lane-steps/s) over a
   fixed number of steps, with the epoch cap raised so that no lane can finish inside the window;
   plus the compiled chunk's HLO size (lines, instructions, fusions) and XLA's cost analysis;
@@ -23,7 +23,6 @@ Runs unchanged on CPU and GPU (JAX picks the default backend).
 
 from __future__ import annotations
 
-import argparse
 import math
 import os
 import platform
@@ -77,7 +76,7 @@ def _timed(fn, repeats: int):
     return out, ts
 
 
-def _bench_cfg(name: str, sets: list[str], steps: int):
+def bench_cfg(name: str, sets: list[str], steps: int):
     from lmnav.config import load_config
 
     cfg = load_config(name, sets)
@@ -90,7 +89,7 @@ def _bench_cfg(name: str, sets: list[str], steps: int):
     return cfg
 
 
-def _lanes_batch(cfg, lanes: int):
+def lanes_batch(cfg, lanes: int):
     import jax
 
     from lmnav import experiment
@@ -101,26 +100,21 @@ def _lanes_batch(cfg, lanes: int):
     return b.static, jax.tree_util.tree_map(take, b.params), b.keys[:lanes]
 
 
-def _body(static, physics: str):
-    from lmnav.envs.physics import make_body
-
-    return make_body(static, physics)
-
-
 def bench_batch(cfg, lanes: int, steps: int, repeats: int, warmup: int, physics: str = "kinematic") -> dict:
     import jax
     import jax.numpy as jnp
 
-    from lmnav import _xla_cpu, experiment, loop
+    from lmnav import _xla_cpu, loop, runner
+    from lmnav.envs.physics import make_body
 
-    static, params, keys = _lanes_batch(cfg, lanes)
-    runner = experiment.Runner(static, _body(static, physics))
+    static, params, keys = lanes_batch(cfg, lanes)
+    ex = runner.executor(static, 1, make_body(static, physics))  # a body given: a fresh (uncached) executor
     t = time.perf_counter()
-    s0 = jax.block_until_ready(runner.init(keys, params))
+    s0 = jax.block_until_ready(ex.init(keys, params))
     init_s = time.perf_counter() - t
     k = jnp.asarray(steps, jnp.int32)
     t = time.perf_counter()
-    compiled = _xla_cpu.compile(runner.chunk.lower(s0, params, k))
+    compiled = _xla_cpu.compile(ex.chunk.lower(s0, params, k))
     compile_s = time.perf_counter() - t
     if warmup:
         s0 = jax.block_until_ready(compiled(s0, params, jnp.asarray(warmup, jnp.int32)))
@@ -146,9 +140,10 @@ def bench_loop(cfg, lanes: int, steps: int, batch_run_s: float | None, repeats: 
     import jax.numpy as jnp
 
     from lmnav import _xla_cpu, loop
+    from lmnav.envs.physics import make_body
 
-    static, params, keys = _lanes_batch(cfg, lanes)
-    body = _body(static, physics)
+    static, params, keys = lanes_batch(cfg, lanes)
+    body = make_body(static, physics)
     init1 = jax.jit(lambda key, p: loop.init_state(static, body, key, p))
     chunk1 = jax.jit(loop.make_chunk(static, body))
     ps = [jax.tree_util.tree_map(lambda a, i=i: a[i], params) for i in range(lanes)]
@@ -181,7 +176,7 @@ def bench_numpy(cfg, steps: int) -> dict:
     from lmnav import loop
     from lmnav.baseline_numpy import NumpyAgent
 
-    static, params, keys = _lanes_batch(cfg, 1)
+    static, params, keys = lanes_batch(cfg, 1)
     p0 = jax.tree_util.tree_map(lambda a: a[0], params)
     s0 = loop.init_state(static, loop.make_body(static), keys[0], p0)
     agent = NumpyAgent.from_jax_state(static, p0, s0)
@@ -208,15 +203,9 @@ def bench_mjx_breakdown(cfg, lanes: int, steps: int, repeats: int) -> list[dict]
     from lmnav import _xla_cpu
     from lmnav.envs import physics as phys_mod
 
-    static, params, keys = _lanes_batch(cfg, lanes)
-    if static.kind == "nimm":
-        from lmnav.envs import mjx_nimm as mod
-
-        base, make = mod.NIMM_PHYSICS, mod.make_mjx_nimm_body
-    else:
-        from lmnav.envs import mjx_amos as mod
-
-        base, make = mod.DEFAULT_GEOMETRY, mod.make_mjx_amos_body
+    static, params, keys = lanes_batch(cfg, lanes)
+    robot = phys_mod.mjx_robot(static.kind)
+    base, make = robot.defaults, robot.make
     variants = [("default", {}), ("iterations=1", dict(iterations=1)), ("ls_iterations=2", dict(ls_iterations=2))]
     if hasattr(base, "max_contact_points"):
         variants.append(("max_contact_points=4", dict(max_contact_points=4)))
@@ -279,7 +268,7 @@ def bench_stats(name: str, sets: list[str], seeds: int | None, physics: str = "k
                 widths_compiled=res.extra.get("widths_compiled"))
 
 
-def _env() -> dict:
+def env_info() -> dict:
     import jax
     import numpy as np
 
@@ -348,10 +337,10 @@ def print_table(out: dict):
 
 
 def main(argv=None) -> int:
-    from lmnav.envs.physics import BACKENDS, DEFAULT
+    from experiments._cli import add_options, parser
 
-    ap = argparse.ArgumentParser(prog="python -m experiments.bench", description=__doc__.split("\n\n")[0])
-    ap.add_argument("experiment", nargs="?", default="exp1", help="config name or path (default exp1)")
+    ap = parser("bench", __doc__, "experiment", epilog_from=None,
+                experiment=dict(nargs="?", default="exp1", help="config name or path (default exp1)"))
     ap.add_argument("--lanes", default="1,60,512,4096", help="comma-separated lane counts")
     ap.add_argument("--steps", type=int, default=1000, help="control steps per timed batch call")
     ap.add_argument("--repeats", type=int, default=3, help="timed calls per lane count (best is reported)")
@@ -365,12 +354,10 @@ def main(argv=None) -> int:
     ap.add_argument("--skip-stats", action="store_true", help="leave out the full statistics call")
     ap.add_argument("--skip-loop", action="store_true", help="leave out baseline (a)")
     ap.add_argument("--skip-numpy", action="store_true", help="leave out baseline (b)")
-    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="config override (repeatable)")
-    ap.add_argument("--physics", default=DEFAULT, choices=BACKENDS, help="physics backend")
+    add_options(ap, "set", "physics")
     ap.add_argument("--mjx-breakdown", type=int, default=None, metavar="LANES",
                     help="with --physics mjx: time the physics step's parts and solver variants at LANES lanes")
-    ap.add_argument("--json", default=None, metavar="OUT", help="write the results as JSON")
-    args = ap.parse_args(argv)
+    args = add_options(ap, "json").parse_args(argv)
 
     from experiments._cli import (check_args, check_lane_count, check_out_file, parse_sets, run_guarded,
                                   write_json_report)
@@ -387,11 +374,11 @@ def main(argv=None) -> int:
             fail("--lanes and --steps must be positive")
         check_args(args)
         check_out_file(args.json, "--json")  # before the benchmark, not after it
-        sets = parse_sets(args.set)
+        sets = parse_sets(args.sets)
         base = load_config(args.experiment, sets)
-        cfg = _bench_cfg(args.experiment, sets, args.steps + args.warmup)
+        cfg = bench_cfg(args.experiment, sets, args.steps + args.warmup)
         check_lane_count(cfg, max(lanes + [args.loop_lanes or 1]), "--lanes")
-        out = dict(experiment=base.name, args=vars(args), env=_env(), batch=[])
+        out = dict(experiment=base.name, args=vars(args), env=env_info(), batch=[])
         for n in lanes:
             r = bench_batch(cfg, n, args.steps, args.repeats, args.warmup, args.physics)
             out["batch"].append(r)

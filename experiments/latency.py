@@ -18,7 +18,6 @@ device kernels per control step, their busy time, and the gaps between them (lau
 
 from __future__ import annotations
 
-import argparse
 import glob
 import os
 import sys
@@ -117,9 +116,9 @@ def _profile(compiled, s0, p, k, steps: int, outdir: str) -> dict:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m experiments.latency", description=__doc__.split("\n\n")[0])
-    ap.add_argument("experiment")
-    ap.add_argument("--physics", default="kinematic", choices=("kinematic", "mjx"))
+    from experiments._cli import add_options, parser
+
+    ap = parser("latency", __doc__, "experiment", "physics", epilog_from=None)
     ap.add_argument("--lanes", type=int, default=60)
     ap.add_argument("--steps", type=int, default=300, help="control steps per timed call")
     ap.add_argument("--rounds", type=int, default=3, help="timed calls per pair (alternating)")
@@ -128,9 +127,7 @@ def main(argv=None) -> int:
     ap.add_argument("--profile", default=None, metavar="VARIANT[:UNROLL],...")
     ap.add_argument("--profile-steps", type=int, default=50)
     ap.add_argument("--dump", default=None, metavar="DIR", help="write each pair's optimised HLO here")
-    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
-    ap.add_argument("--json", default=None)
-    args = ap.parse_args(argv)
+    args = add_options(ap, "set", "json").parse_args(argv)
 
     from experiments._cli import fail, parse_sets, run_guarded, write_json_report
 
@@ -141,15 +138,16 @@ def main(argv=None) -> int:
 
         from experiments import bench
         from lmnav import loop
+        from lmnav.envs.physics import make_body
 
         names = [v for v in args.variants.split(",") if v]
         unknown = [v for v in names if v not in VARIANTS]
         if unknown:
             fail(f"--variants: unknown {unknown} (have: {', '.join(VARIANTS)})")
         unrolls = [int(u) for u in args.unroll.split(",") if u]
-        cfg = bench._bench_cfg(args.experiment, parse_sets(args.set), args.steps * (args.rounds + 2) + args.profile_steps)
-        static, params, keys = bench._lanes_batch(cfg, args.lanes)
-        body = bench._body(static, args.physics)
+        cfg = bench.bench_cfg(args.experiment, parse_sets(args.sets), args.steps * (args.rounds + 2) + args.profile_steps)
+        static, params, keys = bench.lanes_batch(cfg, args.lanes)
+        body = make_body(static, args.physics)
         k = jnp.asarray(args.steps, jnp.int32)
         pairs, s0, out_err = {}, None, []
         for u in unrolls:
@@ -201,7 +199,7 @@ def main(argv=None) -> int:
                 else:
                     rec["run_s"].append(dt)
         out = dict(experiment=args.experiment, physics=args.physics, lanes=args.lanes, steps=args.steps,
-                   env=bench._env(), xla_flags=os.environ.get("XLA_FLAGS", ""), pairs=[],
+                   env=bench.env_info(), xla_flags=os.environ.get("XLA_FLAGS", ""), pairs=[],
                    failed=out_err)
         for (c, rec) in pairs.values():
             rec["us_per_step"] = min(rec["run_s"]) / args.steps * 1e6

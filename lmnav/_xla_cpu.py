@@ -31,7 +31,7 @@ global changes); a jaxlib that does not know them gets a plain compile (and
   and every position (``tests/test_xla_cpu.py``), so a seed's result depends on its key only,
   not on the other seeds of the call. Measured cost per control step, Exp. 1/2/3 at 60 lanes:
   117.8/140.9/163.4 us against 108.6/120.7/147.0 us; at 2 lanes 12.2/13.4/12.9 against
-  11.8/14.3/8.0 us. A batch of one lane is still compiled differently (see ``experiment._bucket``).
+  11.8/14.3/8.0 us. A batch of one lane is still compiled differently (see ``runner.bucket``).
 * ``xla_cpu_experimental_ynn_fusion_type: ""`` (speed) switches off the YNNPACK fusions: they take
   the small (lanes x window) reductions of the RBF readout away from XLA's own fused loops, which
   on the 2-core CPU made the Exp. 1 step at 60 lanes 130 us instead of 92 us.

@@ -11,7 +11,6 @@ returns a :class:`StudyResult` with per-lane trials to convergence (None when ce
 
 from __future__ import annotations
 
-import time
 from dataclasses import dataclass, field
 from typing import Callable, Optional
 
@@ -19,9 +18,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from lmnav import _xla_cpu, loop
+from lmnav import loop, runner
 from lmnav.config import Config, ConfigError, apply_overrides
+from lmnav.envs import physics as physics_registry
 from lmnav.params import Params, Static, params_from_config, static_from_config
+from lmnav.runner import LaneResult
 
 
 @dataclass
@@ -34,24 +35,16 @@ class Batch:
     condition_names: list[str]
 
 
-@dataclass
-class StudyResult:
+@dataclass(kw_only=True)
+class StudyResult(LaneResult):
+    """Per-lane results of a study (the arrays of :class:`lmnav.runner.LaneResult`) and its lanes."""
+
     experiment: str
     physics: str
     conditions: list[str]
     seeds: list[int]
     condition_names: list[str]
     trials: list[Optional[int]]  # per lane: "Epochs Number" or None (censored / diverged)
-    converged: np.ndarray
-    diverged: np.ndarray
-    epochs: np.ndarray
-    total_steps: np.ndarray
-    w1: np.ndarray
-    weights: np.ndarray  # (B, 2, N) final critic/actor weights
-    history: dict  # per-trial summaries, arrays (B, cap)
-    wall_s: float
-    compile_s: float
-    device: str
     extra: dict = field(default_factory=dict)
 
     def lanes_of(self, condition: str) -> list[int]:
@@ -221,11 +214,11 @@ def lane_after(batch: Batch, seed_lane: int, width: int, pos: int, steps: int) -
     lanes = [(seed_lane + 1 + i) % batch.keys.shape[0] for i in range(width)]
     lanes[pos] = seed_lane
     idx = np.asarray(lanes)
-    p = jax.tree_util.tree_map(lambda a: a[idx], batch.params)
-    vinit, chunk, _ = loop.make_batch(batch.static)
-    s = jax.jit(vinit)(batch.keys[idx], p)
+    p = runner.take(batch.params, idx)
+    ex = runner.executor(batch.static, 1)
+    s = ex.init(batch.keys[idx], p)
     k = jnp.asarray(steps, jnp.int32)
-    s = _xla_cpu.compile(jax.jit(chunk).lower(s, p, k))(s, p, k)
+    s = ex.compiled_chunk(s, p, k)(s, p, k)
     return jax.tree_util.tree_map(lambda a: np.asarray(a[pos]), s)
 
 
@@ -235,136 +228,43 @@ def device_name() -> str:
     return f"{d.platform}:{kind}" + (f" x{jax.device_count()}" if jax.device_count() > 1 else "")
 
 
-class Runner:
-    """Jitted init/chunk functions for one static setting (compiled once, reused)."""
-
-    def __init__(self, static: Static, body=None, record_weights: bool = False):
-        self.static = static
-        vinit, chunk, _ = loop.make_batch(static, body, record_weights)
-        self.init = jax.jit(vinit)
-        self.chunk = jax.jit(chunk)
-        self.compiled = {}  # batch width -> chunk compiled with lmnav._xla_cpu's options
-
-    def compiled_chunk(self, s, p, max_steps):
-        """The chunk compiled for the batch width of ``s`` (once per width, with
-        :func:`lmnav._xla_cpu.compile`, so every caller gets the same arithmetic)."""
-        width = int(s.task.epoch.shape[0])
-        if width not in self.compiled:
-            self.compiled[width] = _xla_cpu.compile(self.chunk.lower(s, p, max_steps))
-        return self.compiled[width]
-
-    def run_chunk(self, s, p, max_steps):
-        return self.compiled_chunk(s, p, max_steps)(s, p, max_steps)
-
-    def done(self, s) -> np.ndarray:
-        return np.asarray(loop.is_done(self.static, s))
-
-
-def progress_summary(s: loop.LoopState, static: Static) -> dict:
-    ep = np.asarray(s.task.epoch) - static.first_epoch
-    done = np.asarray(loop.is_done(static, s))
-    return dict(trials_min=int(ep.min()), trials_median=float(np.median(ep)), trials_max=int(ep.max()),
-                converged=int(np.asarray(s.task.converged).sum()), done=int(done.sum()), total=int(done.size),
-                steps=int(np.asarray(s.task.total_steps).max()))
-
-
-def _bucket(n: int, full: int) -> int:
-    """Batch width for n running lanes: the next power of two, at least 2, at most the full width.
-
-    On XLA:CPU, compiled with ``lmnav._xla_cpu.CPU_COMPILE_OPTIONS``, a lane's arithmetic is
-    bit-identical at every batch width >= 2 and every position in the batch, but not at width 1
-    (a batch of one is compiled differently), so never narrowing below 2 keeps each seed's
-    result independent of the chunk size and of which seeds share its batch.
-    """
-    w = 2
-    while w < n:
-        w *= 2
-    return min(w, full)
-
-
-def _take(tree, idx):
-    return jax.tree_util.tree_map(lambda a: a[idx], tree)
-
-
-def _put(full, part, idx):
-    return jax.tree_util.tree_map(lambda f, p: f.at[idx].set(p), full, part)
-
-
-def run_study(cfg: Config, seeds: Optional[int] = None, seed: int = 0, physics: str = "kinematic",
+def run_study(cfg: Config, seeds: Optional[int] = None, seed: int = 0, physics: str = physics_registry.DEFAULT,
               chunk_steps: int = 100_000, progress: Optional[Callable[[dict], None]] = None,
               state=None, on_chunk: Optional[Callable] = None, conditions=None, body=None,
               record_weights: bool = False, compact: bool = True, first_seed: int = 0,
               batch: Optional[Batch] = None) -> StudyResult:
-    """Run every (condition, seed) lane of ``cfg`` to completion.
+    """Run every (condition, seed) lane of ``cfg`` to completion, on one device, through the
+    chunked runner (:func:`lmnav.runner.run`).
 
     The batch advances in jitted chunks of ``chunk_steps`` control steps. With ``compact`` the
-    lanes that have finished leave the batch between chunks: the running lanes continue in a
-    batch of the next power-of-two width (a study is bounded by its slowest seeds, and a
-    narrower batch steps faster). The widths follow from the lanes' state at chunk boundaries
-    only, so a resumed run replays the same schedule.
+    lanes that have finished leave the batch between chunks (:func:`lmnav.runner.compaction`).
 
     progress(summary) is called after every chunk; on_chunk(full_state) may save a checkpoint
     and return True to stop early (the result then covers the lanes as they are).
     ``batch`` (from :func:`prepare` / :func:`concat_batches`) replaces the config's own lanes.
+    ``wall_s`` is the run time without compiles; ``compile_s`` counts every compile.
     """
     if batch is None:
         batch = prepare(cfg, seeds, seed, conditions, first_seed)
-    from lmnav.envs.physics import body_unless_default
-
-    body = body_unless_default(batch.static, physics, body)
+    body = physics_registry.body_unless_default(batch.static, physics, body)
     B = int(batch.keys.shape[0])
     if body is not None and state is None:  # a physics body enlarges the state: check with it
         check_lanes(B, batch.static, jax.tree_util.tree_map(lambda a: a[0], batch.params), "--seeds", body=body)
-    runner = Runner(batch.static, body, record_weights)
-    t0 = time.perf_counter()
-    full = runner.init(batch.keys, batch.params) if state is None else state
-    k = jnp.asarray(chunk_steps, jnp.int32)
-
-    done = runner.done(full)
-    width = _bucket(int((~done).sum()), B) if compact else B
-    idx = np.sort(np.concatenate([np.flatnonzero(~done), np.flatnonzero(done)])[:width]) if compact else np.arange(B)
-    if not done.all():
-        runner.compiled_chunk(_take(full, idx), _take(batch.params, idx), k)  # compile before timing
-    compile_s = time.perf_counter() - t0
-    t1 = time.perf_counter()
-    stopped = False
-    while not done.all():
-        part = runner.run_chunk(_take(full, idx), _take(batch.params, idx), k)
-        full = _put(full, part, idx)
-        jax.block_until_ready(full.task.epoch)
-        done = runner.done(full)
-        if progress is not None:
-            summ = progress_summary(full, batch.static)
-            summ["elapsed_s"] = time.perf_counter() - t1
-            summ["width"] = width
-            progress(summ)
-        if on_chunk is not None and on_chunk(full):
-            stopped = True
-            break
-        if compact and not done.all():
-            width = _bucket(int((~done).sum()), B)
-            idx = np.sort(np.concatenate([np.flatnonzero(~done), np.flatnonzero(done)])[:width])
-    wall = time.perf_counter() - t1
-    res = collect(cfg, batch, full, physics, wall, compile_s)
-    res.extra["stopped_early"] = stopped
+    ex = runner.executor(batch.static, 1, body, record_weights)
+    r = runner.run(ex, batch.keys, batch.params, chunk_steps, state=state, progress=progress, on_chunk=on_chunk,
+                   select=None if compact else runner.every_lane(B))
+    res = collect(cfg, batch, ex, r, physics)
+    res.extra["stopped_early"] = r.stopped
     res.extra["seed"] = seed
-    res.extra["state"] = full
-    res.extra["widths_compiled"] = sorted(runner.compiled)
+    res.extra["state"] = r.state
+    res.extra["widths_compiled"] = sorted(set(r.widths))
     return res
 
 
-def collect(cfg: Config, batch: Batch, s: loop.LoopState, physics: str, wall: float, compile_s: float) -> StudyResult:
-    conv = np.asarray(s.task.converged)
-    div = np.asarray(s.task.diverged)
-    tr = np.asarray(s.task.trials)
-    trials = [int(t) if c and not d else None for t, c, d in zip(tr, conv, div)]
-    h = s.hist
-    history = {k: np.asarray(getattr(h, k)) for k in ("steps", "reached", "test", "w1", "wa_absmax", "gated")}
-    if h.wa.shape[-1]:
-        history["wa"] = np.asarray(h.wa)
+def collect(cfg: Config, batch: Batch, ex: runner.Executor, r: runner.Run, physics: str) -> StudyResult:
+    fields, trials = runner.lane_fields(ex, r.state)
     return StudyResult(
         experiment=cfg.name, physics=physics, conditions=batch.conditions, seeds=batch.seeds,
-        condition_names=batch.condition_names, trials=trials, converged=conv & ~div, diverged=div,
-        epochs=np.asarray(s.task.epoch) - batch.static.first_epoch, total_steps=np.asarray(s.task.total_steps),
-        w1=np.asarray(s.agent.ico.w1), weights=np.asarray(s.agent.w), history=history,
-        wall_s=wall, compile_s=compile_s, device=device_name())
+        condition_names=batch.condition_names,
+        trials=[int(t) if c else None for t, c in zip(trials, fields["converged"])], **fields,
+        wall_s=r.wall_s, compile_s=r.compile_s, device=device_name())

@@ -37,8 +37,9 @@ from typing import Callable, Optional
 import jax
 import numpy as np
 
-from lmnav import experiment, loop
+from lmnav import experiment, loop, runner
 from lmnav.config import Config, config_to_dict
+from lmnav.envs import physics as physics_registry
 from lmnav.experiment import StudyResult
 from lmnav.safeio import out_file, safe_name  # noqa: F401 - safe_name: re-exported (one place: lmnav.safeio)
 
@@ -194,7 +195,7 @@ def _resume_state(d: Path, batch, body, ident: dict, fp: str, chunk_steps: int):
                                    "to start, with the same --checkpoint-dir)")
     try:  # read the metadata first, to say what differs if the study does not match
         with quiet_async_noise():
-            raw = ckpt._restore_meta(ckpt._dir(d), step, ckpt.FORMAT)
+            raw = ckpt.read_meta(d, step)
     except ckpt.CheckpointError as e:
         raise ckpt.CheckpointError(f"--resume: {_short(e)}{_older_hint(d, step)}") from e
     if raw.get("fingerprint") != fp:
@@ -219,13 +220,13 @@ def _resume_state(d: Path, batch, body, ident: dict, fp: str, chunk_steps: int):
     return state, meta
 
 
-def run_with_checkpoints(cfg: Config, seeds=None, seed=0, physics="kinematic", chunk_steps=100_000,
+def run_with_checkpoints(cfg: Config, seeds=None, seed=0, physics=physics_registry.DEFAULT, chunk_steps=100_000,
                          progress=None, conditions=None, checkpoint_dir: Optional[Path] = None,
                          resume=False, keep=3, should_stop: Callable[[], bool] = lambda: False,
                          body=None, stop_after_chunks: Optional[int] = None) -> StudyResult:
     """run_study plus orbax checkpoints of the whole batched state after every chunk.
 
-    ``progress(summary)`` is called after every chunk (the keys of ``experiment.progress_summary``
+    ``progress(summary)`` is called after every chunk (the keys of ``runner.progress_summary``
     plus ``elapsed_s`` counted over every session of a resumed run, and ``diverged``).
     ``should_stop()`` (e.g. a SIGINT flag) or ``stop_after_chunks`` (chunks of this call) end the
     run after the current chunk, once it is saved; ``res.extra['stopped_early']`` is then True
@@ -244,9 +245,7 @@ def run_with_checkpoints(cfg: Config, seeds=None, seed=0, physics="kinematic", c
     if keep is not None and int(keep) < 1:
         raise ValueError(f"keep must be >= 1, got {keep}")
     batch = experiment.prepare(cfg, seeds, seed, conditions)
-    from lmnav.envs.physics import body_unless_default
-
-    body = body_unless_default(batch.static, physics, body)
+    body = physics_registry.body_unless_default(batch.static, physics, body)
     ident = study_identity(cfg, seeds, seed, physics, batch.condition_names)
     fp = ckpt.config_fingerprint(ident)
     state, start_chunk, offset, resumed_from, widths = None, 0, 0.0, None, []
@@ -576,27 +575,17 @@ def trace_lane(cfg: Config, res: StudyResult, lane: int, body=None):
     """
     batch = experiment.prepare(cfg, len(res.lanes_of(res.condition_names[0])), res.extra.get("seed", 0),
                                res.condition_names)
-    from lmnav.envs.physics import body_unless_default
-
-    body = body_unless_default(batch.static, res.physics, body)
+    body = physics_registry.body_unless_default(batch.static, res.physics, body)
     static = batch.static
     widths, chunk_steps = res.extra.get("widths"), res.extra.get("chunk_steps")
     if not widths or not chunk_steps:
         p = jax.tree_util.tree_map(lambda a: a[lane], batch.params)
         s = jax.jit(loop.make_run(static, body, record_weights=True))(batch.keys[lane], p)
         return batch, s, int(s.task.epoch) - static.first_epoch, False
-    runner = experiment.Runner(static, body, record_weights=True)  # the main run's compile options
-    take = experiment._take
     two = np.asarray([lane, lane])
-    s, p = runner.init(batch.keys[two], take(batch.params, two)), take(batch.params, two)
-    k = jax.numpy.asarray(chunk_steps, jax.numpy.int32)
-    sched = list(widths)
-    while not runner.done(s).all():
-        w = sched.pop(0) if sched else (1 if int(s.task.epoch.shape[0]) == 1 else 2)
-        if w == 1 and int(s.task.epoch.shape[0]) == 2:
-            s, p = take(s, np.asarray([0])), take(p, np.asarray([0]))
-        s = runner.run_chunk(s, p, k)
-    s = jax.tree_util.tree_map(lambda a: a[0], s)
+    ex = runner.executor(static, 1, body, record_weights=True)  # the main run's compile options
+    r = runner.run(ex, batch.keys[two], runner.take(batch.params, two), chunk_steps, select=runner.replay(widths))
+    s = jax.tree_util.tree_map(lambda a: a[0], r.state)
     return batch, s, int(s.task.epoch) - static.first_epoch, True
 
 
@@ -607,7 +596,7 @@ def trace_saved_lane(cfg: Config, meta: dict, lane: int, body=None):
 
     conds = list(meta["conditions"])
     like = types.SimpleNamespace(
-        condition_names=list(meta["condition_names"]), physics=meta.get("physics", "kinematic"),
+        condition_names=list(meta["condition_names"]), physics=meta.get("physics", physics_registry.DEFAULT),
         lanes_of=lambda c: [i for i, x in enumerate(conds) if x == c],
         extra={"seed": int(meta["seed"]), "widths": meta.get("widths"), "chunk_steps": meta.get("chunk_steps")})
     return trace_lane(cfg, like, lane, body)

@@ -25,6 +25,7 @@ Lane ``g * seeds + i`` is configuration ``g`` (conditions outer, sweep points in
 its PRNG key is ``experiment.seed_keys(seed, seeds)[i]``, the key a plain run of seed ``i`` uses
 (common random numbers across configurations, as across conditions in ``experiment.prepare``).
 
+The sweep runs through the one chunked runner (``lmnav.runner.run``, as ``experiment.run_study``).
 The lane axis is sharded over all local devices (or ``devices=``): a 1-D ``Mesh`` with axis
 ``'lanes'`` and ``NamedSharding(mesh, PartitionSpec('lanes'))`` on the leading axis of every leaf.
 The batch is padded to a multiple of the device count (padding lanes copy lane 0 and are dropped
@@ -32,8 +33,8 @@ from the results). The chunk is ``jax.shard_map``-ped and jitted with those in/o
 device loops over its own lanes until they are done, with no per-step cross-device collective.
 Between chunks finished lanes leave the batch (``compact``, as in ``experiment.run_study``); the
 width stays a multiple of the device count. With one device the sweep is the plain batched call
-(``loop.make_batch`` jitted, as ``experiment.Runner``). The compiled chunks are cached per
-(static settings, devices), so further sweeps of the same task (other keys, values, seeds) do
+(``loop.make_batch`` jitted). The compiled chunks are cached per (static settings, devices)
+(``runner.executor``), so further sweeps of the same task (other keys, values, seeds) do
 not compile again.
 
 Floating point: a lane's trajectory is independent of the other lanes, but XLA may vectorise
@@ -57,7 +58,6 @@ import dataclasses
 import itertools
 import math
 import re
-import time
 import types
 import typing
 from dataclasses import dataclass, field
@@ -67,9 +67,10 @@ from typing import Any, Callable, Mapping, Optional, Sequence, Union
 import jax
 import numpy as np
 
-from lmnav import _xla_cpu, experiment, loop
+from lmnav import experiment, runner
 from lmnav.config import Config, ConfigError, apply_overrides
 from lmnav.params import ALIASES, TRACED, Params, params_from_config, static_from_config
+from lmnav.runner import LaneResult, describe_devices
 
 __all__ = [
     "SHORT_NAMES",
@@ -450,136 +451,12 @@ def plan(cfg: Config, grid_or_configs, seeds: Optional[int] = None, seed: int = 
 # --------------------------------------------------------------------------------------------
 
 
-def _devices(devices) -> list:
-    if devices is None:
-        return list(jax.devices())
-    if isinstance(devices, (int, np.integer)) and not isinstance(devices, bool):
-        avail = jax.devices()
-        if not 1 <= devices <= len(avail):
-            raise ConfigError(f"devices: must be between 1 and {len(avail)} (available), got {devices}")
-        return list(avail[: int(devices)])
-    out = list(devices)
-    if not out:
-        raise ConfigError("devices: empty device list")
-    return out
-
-
-def describe_devices(devs) -> str:
-    d = devs[0]
-    kind = getattr(d, "device_kind", d.platform)
-    hosts = len({getattr(x, "process_index", 0) for x in devs})
-    return f"{d.platform}:{kind}" + (f" x{len(devs)}" if len(devs) > 1 else "") + (
-        f" on {hosts} hosts" if hosts > 1 else "")
-
-
-class _Exec:
-    """Placement, jitted init/chunk and host reads for one device set."""
-
-    def __init__(self, static, devs, body=None):
-        self.static, self.devs = static, devs
-        self.n = len(devs)
-        self.compiled: dict[int, Any] = {}  # batch width -> compiled chunk
-        vinit, chunk, _ = loop.make_batch(static, body)
-        done = lambda s: loop.is_done(static, s)  # noqa: E731
-        if self.n == 1:
-            self.dev = devs[0]
-            self.init = jax.jit(vinit)
-            self.chunk = jax.jit(chunk)
-            self.done_fn = jax.jit(done)
-            return
-        from jax.sharding import Mesh, NamedSharding, PartitionSpec as P
-
-        self.mesh = Mesh(np.array(devs), ("lanes",))
-        self.lanes = NamedSharding(self.mesh, P("lanes"))
-        self.repl = NamedSharding(self.mesh, P())
-        local = jax.shard_map(chunk, mesh=self.mesh, in_specs=(P("lanes"), P("lanes"), P()),
-                              out_specs=P("lanes"), check_vma=False)
-        self.init = jax.jit(vinit, in_shardings=(self.lanes, self.lanes), out_shardings=self.lanes)
-        self.chunk = jax.jit(local, in_shardings=(self.lanes, self.lanes, self.repl), out_shardings=self.lanes)
-        self.done_fn = jax.jit(done, out_shardings=self.repl)
-        self.take_fn = jax.jit(lambda t, i: jax.tree_util.tree_map(lambda a: a[i], t), out_shardings=self.lanes)
-        self.put_fn = jax.jit(lambda f, p, i: jax.tree_util.tree_map(lambda a, b: a.at[i].set(b), f, p),
-                              out_shardings=self.lanes)
-        self.read_fn = jax.jit(lambda t: t, out_shardings=self.repl)
-
-    def put_lanes(self, tree):
-        """Host arrays with a leading lane axis -> device arrays (sharded over lanes)."""
-        if self.n == 1:
-            return jax.device_put(tree, self.dev)
-
-        def mk(x):
-            x = np.asarray(x)
-            return jax.make_array_from_callback(x.shape, self.lanes, lambda idx: x[idx])
-
-        return jax.tree_util.tree_map(mk, tree)
-
-    def put_repl(self, x):
-        x = np.asarray(x)
-        if self.n == 1:
-            return jax.device_put(x, self.dev)
-        return jax.make_array_from_callback(x.shape, self.repl, lambda idx: x[idx])
-
-    def take(self, tree, idx):
-        if self.n == 1:
-            return experiment._take(tree, idx)
-        return self.take_fn(tree, self.put_repl(idx))
-
-    def put(self, full, part, idx):
-        if self.n == 1:
-            return experiment._put(full, part, idx)
-        return self.put_fn(full, part, self.put_repl(idx))
-
-    def read(self, tree):
-        """Device tree -> numpy (through a fully replicated copy when sharded)."""
-        if self.n > 1:
-            tree = self.read_fn(tree)
-        return jax.tree_util.tree_map(np.asarray, tree)
-
-    def done(self, s) -> np.ndarray:
-        return np.asarray(self.done_fn(s))
-
-    def compiled_chunk(self, s, p, k):
-        w = int(s.task.epoch.shape[0])
-        if w not in self.compiled:
-            self.compiled[w] = _xla_cpu.compile(self.chunk.lower(s, p, k))
-        return self.compiled[w]
-
-    def width(self, n_running: int, full: int) -> int:
-        w = experiment._bucket(max(n_running, 1), full)
-        return min(-(-w // self.n) * self.n, full)
-
-
-_EXEC_CACHE: dict = {}
-_EXEC_CACHE_SIZE = 4
-
-
-def _executor(static, devs, body=None) -> _Exec:
-    """A cached _Exec per (static, devices): repeated sweeps of one task compile once."""
-    if body is not None:
-        return _Exec(static, devs, body)
-    key = (static, tuple(devs))
-    ex = _EXEC_CACHE.pop(key, None) or _Exec(static, devs)
-    _EXEC_CACHE[key] = ex  # most recent last
-    while len(_EXEC_CACHE) > _EXEC_CACHE_SIZE:
-        _EXEC_CACHE.pop(next(iter(_EXEC_CACHE)))
-    return ex
-
-
-def _summary(task, static, n_lanes, elapsed, width) -> dict:
-    ep = task.epoch[:n_lanes] - static.first_epoch
-    done = (task.converged | task.diverged | (task.epoch >= static.epoch_cap))[:n_lanes]
-    return dict(trials_min=int(ep.min()), trials_median=float(np.median(ep)), trials_max=int(ep.max()),
-                converged=int(task.converged[:n_lanes].sum()), done=int(done.sum()), total=int(n_lanes),
-                steps=int(task.total_steps[:n_lanes].max()), elapsed_s=elapsed, width=width)
-
-
-@dataclass
-class SweepResult:
+@dataclass(kw_only=True)
+class SweepResult(LaneResult):
     """Per-configuration statistics (``table``) and per-seed results (``per_seed``) of a sweep.
 
     Lane ``g * seeds + i`` = configuration ``g`` (row ``g`` of ``table``), seed ``i``. The arrays
-    (``trials`` with -1 where censored, ``converged``, ``diverged``, ``epochs``, ``total_steps``,
-    ``w1``, ``weights`` (lanes, 2, N), ``history`` {name: (lanes, epoch_cap)}) are in lane order.
+    of :class:`lmnav.runner.LaneResult` and ``trials`` (-1 where censored) are in lane order.
     """
 
     experiment: str
@@ -593,16 +470,6 @@ class SweepResult:
     table: Any  # pandas.DataFrame
     per_seed: Any  # pandas.DataFrame
     trials: np.ndarray
-    converged: np.ndarray
-    diverged: np.ndarray
-    epochs: np.ndarray
-    total_steps: np.ndarray
-    w1: np.ndarray
-    weights: np.ndarray
-    history: dict
-    wall_s: float
-    compile_s: float
-    device: str
     n_devices: int
     lanes: int
     padded_lanes: int
@@ -671,82 +538,32 @@ def sweep(cfg: Config, grid_or_configs, seeds: Optional[int] = None, seed: int =
     config's conditions (configurations = conditions x sweep points, conditions outer).
     ``devices``: None (all devices), a count (the first n) or a device list. ``compact``: drop
     finished lanes between chunks (widths are powers of two rounded up to the device count).
-    ``progress(summary)`` is called after every chunk (the keys of ``experiment.progress_summary``
-    plus ``elapsed_s`` and ``width``).
+    ``progress(summary)`` is called after every chunk (the keys of ``runner.progress_summary``
+    plus ``elapsed_s`` and ``width``). ``wall_s`` is the run time without compiles.
     """
     if isinstance(chunk_steps, bool) or not isinstance(chunk_steps, (int, np.integer)) or chunk_steps < 1:
         raise ConfigError(f"chunk_steps: must be a whole number >= 1, got {chunk_steps!r}")
     pl = grid_or_configs if isinstance(grid_or_configs, Plan) else plan(cfg, grid_or_configs, seeds, seed, condition)
-    devs = _devices(devices)
-    ex = _executor(pl.static, devs, body)
+    ex = runner.executor(pl.static, devices, body)
     B = pl.n_lanes
     Bp = -(-B // ex.n) * ex.n
     lane_cfg = np.repeat(np.arange(pl.n_configs), pl.seeds)
     pad = np.concatenate([np.arange(B), np.zeros(Bp - B, np.int64)])
     lane_params = jax.tree_util.tree_map(lambda a: a[lane_cfg][pad], pl.params)
-    lane_keys = pl.lane_keys[pad]
-
-    t0 = time.perf_counter()
-    p_full = ex.put_lanes(lane_params)
-    full = ex.init(ex.put_lanes(lane_keys), p_full)
-    k = ex.put_repl(np.asarray(chunk_steps, np.int32))
-    widths: set[int] = set()
-    loop_compile = [0.0]  # compiles of later (narrower) widths, inside the loop
-
-    def run_chunk(s, p):
-        tc = time.perf_counter()
-        fn = ex.compiled_chunk(s, p, k)
-        loop_compile[0] += time.perf_counter() - tc
-        widths.add(int(s.task.epoch.shape[0]))
-        return fn(s, p, k)
-
-    def select(done):
-        if not compact:
-            return np.arange(Bp)
-        width = ex.width(int((~done).sum()), Bp)
-        return np.sort(np.concatenate([np.flatnonzero(~done), np.flatnonzero(done)])[:width])
-
-    done = ex.done(full)
-    idx = select(done)
-    if not done.all():
-        s0, p0 = (full, p_full) if len(idx) == Bp else (ex.take(full, idx), ex.take(p_full, idx))
-        ex.compiled_chunk(s0, p0, k)  # compile before timing
-    jax.block_until_ready(full.task.epoch)
-    compile_s = time.perf_counter() - t0
-    t1 = time.perf_counter()
-    n_chunks = 0
-    while not done.all():
-        if len(idx) == Bp:
-            full = run_chunk(full, p_full)
-        else:
-            part = run_chunk(ex.take(full, idx), ex.take(p_full, idx))
-            full = ex.put(full, part, idx)
-        n_chunks += 1
-        done = ex.done(full)
-        if progress is not None:
-            progress(_summary(ex.read(full.task), pl.static, B, time.perf_counter() - t1, len(idx)))
-        if not done.all():
-            idx = select(done)
-    jax.block_until_ready(full.task.epoch)
-    wall = time.perf_counter() - t1 - loop_compile[0]
-    compile_s += loop_compile[0]
-
-    got = ex.read((full.task.trials, full.task.converged, full.task.diverged, full.task.epoch,
-                   full.task.total_steps, full.agent.ico.w1, full.agent.w, full.hist))
-    trials, conv, div, epoch, steps, w1, w, hist = jax.tree_util.tree_map(lambda a: a[:B], got)
-    epochs = epoch - pl.static.first_epoch
-    history = {kk: getattr(hist, kk) for kk in ("steps", "reached", "test", "w1", "wa_absmax", "gated")}
-    table, per_seed = _tables(pl, trials, conv, div, epochs, w1)
+    r = runner.run(ex, ex.put_lanes(pl.lane_keys[pad]), ex.put_lanes(lane_params), chunk_steps, n_lanes=B,
+                   progress=progress, select=None if compact else runner.every_lane(Bp))
+    fields, trials = runner.lane_fields(ex, r.state, B)
+    table, per_seed = _tables(pl, trials, fields["converged"], fields["diverged"], fields["epochs"], fields["w1"])
     kind = "grid" if isinstance(pl.spec, Grid) else pl.spec.source
+    steps = fields["total_steps"]
     return SweepResult(
         experiment=cfg.name, kind=kind, keys=pl.keys,
         grid_shape=pl.spec.shape if isinstance(pl.spec, Grid) else None,
         conditions=pl.conditions, points=pl.points, seeds=pl.seeds, seed=pl.seed, table=table, per_seed=per_seed,
-        trials=np.where(conv & ~div, trials, -1).astype(np.int64), converged=conv & ~div, diverged=div,
-        epochs=epochs, total_steps=steps, w1=w1, weights=w, history=history, wall_s=wall, compile_s=compile_s,
-        device=describe_devices(devs), n_devices=ex.n, lanes=B, padded_lanes=Bp,
-        lane_steps_per_s=float(steps.sum()) / wall if wall > 0 else math.nan, chunks=n_chunks,
-        widths=sorted(widths), epoch_cap=pl.static.epoch_cap,
+        trials=np.where(fields["converged"], trials, -1).astype(np.int64), **fields, wall_s=r.wall_s,
+        compile_s=r.compile_s, device=describe_devices(ex.devs), n_devices=ex.n, lanes=B, padded_lanes=Bp,
+        lane_steps_per_s=float(steps.sum()) / r.wall_s if r.wall_s > 0 else math.nan, chunks=r.chunks,
+        widths=sorted(set(r.widths)), epoch_cap=pl.static.epoch_cap,
         overrides=[pl.overrides(g) for g in range(pl.n_configs)])
 
 

@@ -308,6 +308,12 @@ def _restore_meta(directory: Path, step: int, fmt: str) -> dict:
 MAX_META_BYTES = 256 << 20  # the JSON metadata of one step (a policies file of 1M lanes: ~60 MB)
 
 
+def read_meta(directory: str | os.PathLike, step: int) -> dict:
+    """The raw metadata of the state checkpoint ``step`` in ``directory`` (fingerprint, user
+    metadata, leaf records), without reading any array: enough to say why a study does not match."""
+    return _restore_meta(_dir(directory), step, FORMAT)
+
+
 def _check_meta_size(directory: Path, step: int) -> None:
     """Refuse, before orbax reads it, a metadata folder larger than MAX_META_BYTES."""
     d = directory / str(step) / _META

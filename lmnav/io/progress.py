@@ -6,7 +6,7 @@ line is printed at most every ``every_s`` seconds, plus the last line of the run
 has finished, or on :meth:`Progress.close` after an early stop). ``quiet=True`` prints nothing
 (the lines are still kept in ``.lines``).
 
-The summary dict is what ``lmnav.experiment.progress_summary`` returns plus ``elapsed_s`` (and,
+The summary dict is what ``lmnav.runner.progress_summary`` returns plus ``elapsed_s`` (and,
 optionally, ``diverged``, ``width``): see :meth:`Progress.line`.
 
 ETA: the smaller of two estimates, both extrapolating the rates seen so far: (a) the rate at which
