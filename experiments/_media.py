@@ -50,13 +50,11 @@ def animate_and_video(args, cfg, meta, batch, lane, weights, key, body, physics,
         from lmnav.io.animate import learning_tests, write_learning_gif
         from lmnav.study import trace_saved_lane
 
-        learned = meta.get("physics", "kinematic")
-        print(f"--animate: re-running {tag} ({learned}) with its per-trial weights recorded", flush=True)
-        learn_body = body if physics == learned else None
-        if learn_body is None and learned != "kinematic":
-            from lmnav.envs.physics import make_body
+        from lmnav.envs.physics import DEFAULT, body_unless_default
 
-            learn_body = make_body(batch.static, learned)
+        learned = meta.get("physics", DEFAULT)
+        print(f"--animate: re-running {tag} ({learned}) with its per-trial weights recorded", flush=True)
+        learn_body = body if physics == learned else body_unless_default(batch.static, learned)
         trace = trace_saved_lane(cfg, meta, lane, learn_body)
         info = learning_tests(cfg, trace, lane, key, body=body, max_steps=args.max_steps)
         t_saved = meta["trials"][lane]
@@ -69,6 +67,7 @@ def animate_and_video(args, cfg, meta, batch, lane, weights, key, body, physics,
                  f"differs from the saved run (trials {info['trials']} vs {t_saved}; width schedule "
                  f"{'known' if info['exact'] else 'not saved with these policies'})"), flush=True)
     if args.video is not None:
+        from lmnav.envs.physics import mjx_robot
         from lmnav.io.animate import VideoError, render_mujoco, write_frames
 
         nph = batch.static.n_phases
@@ -80,7 +79,7 @@ def animate_and_video(args, cfg, meta, batch, lane, weights, key, body, physics,
         w, h = args.video_wh
         try:
             frames = render_mujoco(body.xml, qpos, width=w, height=h, every=every,
-                                   distance=6.0 if batch.static.kind == "nimm" else 2.5,
+                                   distance=mjx_robot(batch.static.kind).camera_distance,
                                    overlay=lambda i: (f"{tag}, MJX {batch.static.kind.upper()}: t = {i * dt:.1f} s\n"
                                                       f"reached {int(sd[i])}/{nph} of {', '.join(seq)}"))
             out = write_frames(frames, args.video, fps=args.video_fps)

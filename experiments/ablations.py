@@ -31,11 +31,10 @@ ablations_lanes.csv files into the table.
 
 from __future__ import annotations
 
-import argparse
 import sys
 from pathlib import Path
 
-from experiments._cli import check_args, check_out_dir, fail, parse_sets, run_guarded
+from experiments._cli import add_options, check_args, check_out_dir, fail, load_cfg, parser, run_guarded
 
 
 def variants_for(cfg) -> dict:
@@ -76,29 +75,22 @@ def variant_config(cfg, overrides, condition=None):
 
 
 def build_parser():
-    ap = argparse.ArgumentParser(prog="python -m experiments.ablations", description=__doc__.split("\n\n")[0],
-                                 formatter_class=argparse.RawDescriptionHelpFormatter,
-                                 epilog="\n\n".join(__doc__.split("\n\n")[1:]))
-    ap.add_argument("experiment", help="exp1, exp2, exp3 or a path to a YAML task file")
-    ap.add_argument("--seeds", type=int, default=None,
-                    help=f"seeds per variant (default {DEFAULT_SEEDS}); excludes --seed-range")
-    ap.add_argument("--seed", type=int, default=0, help="base PRNG seed: seed i uses fold_in(PRNGKey(SEED), i) (default 0)")
+    ap = parser("ablations", __doc__, "experiment", "seeds", "seed",
+                seeds=dict(help=f"seeds per variant (default {DEFAULT_SEEDS}); excludes --seed-range"))
     ap.add_argument("--seed-range", default=None, metavar="A:B",
                     help="run seeds A..B-1 only (the same keys as in the full run), to spread a study over processes")
-    ap.add_argument("--out", type=Path, default=None,
-                    help="folder for ablations.md/.csv/.png, ablations_lanes.csv and manifest.json (checked "
-                         "writable before the runs)")
+    add_options(ap, "out", out=dict(help="folder for ablations.md/.csv/.png, ablations_lanes.csv and manifest.json "
+                                         "(checked writable before the runs)"))
     ap.add_argument("--only", action="append", default=None, metavar="NAME",
                     help="run only this variant (repeatable; names above)")
     ap.add_argument("--merge", nargs="+", type=Path, default=None, metavar="DIR",
                     help="combine the ablations_lanes.csv of these output folders into one table (no runs; "
                          "needs --out)")
-    ap.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE",
-                    help="override a config value for every variant, e.g. --set learning.epoch_cap=300 (repeatable)")
-    ap.add_argument("--chunk-steps", type=int, default=100_000,
-                    help="control steps per jitted chunk (default 100000; progress is shown after each)")
-    ap.add_argument("--quiet", action="store_true", help="no progress output")
-    return ap
+    return add_options(ap, "set", "chunk_steps", "quiet",
+                       set=dict(help="override a config value for every variant, e.g. --set learning.epoch_cap=300 "
+                                     "(repeatable)"),
+                       chunk_steps=dict(help="control steps per jitted chunk (default 100000; progress is shown "
+                                             "after each)"))
 
 
 def main(argv=None) -> int:
@@ -126,16 +118,12 @@ def _seed_range(args):
 
 
 def _main(args) -> int:
-    from lmnav.config import load_config
-
-    if args.seeds is not None and args.seeds < 1:
-        fail("--seeds: must be >= 1")
     check_args(args)
     check_out_dir(args.out, "--out")  # before the runs
     from lmnav.io.results import new_run_id
 
     args.run_id = new_run_id()  # shared by every rewrite of this run's files (manifest.json)
-    base = load_config(args.experiment, parse_sets(args.sets))
+    base = load_cfg(args)
     cond = base.conditions[0][0]
     if args.merge:
         if args.out is None:

@@ -28,7 +28,6 @@ numbers; a loaded CPU inflates them, the round-robin keeps the comparison fair).
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import json
 import os
@@ -363,7 +362,9 @@ def contact_census(body, n: int = 600, static_name: str = "arena"):
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m experiments.amos_cost", description=__doc__.split("\n\n")[0])
+    from experiments._cli import add_options, parser
+
+    ap = parser("amos_cost", __doc__, epilog_from=None)
     ap.add_argument("--lanes", type=int, default=4)
     ap.add_argument("--steps", type=int, default=20)
     ap.add_argument("--repeats", type=int, default=5)
@@ -372,8 +373,7 @@ def main(argv=None) -> int:
     ap.add_argument("--contacts", default="", metavar="V1,V2", help="active-contact census of these variants")
     ap.add_argument("--census-steps", type=int, default=600, help="control steps per census walk")
     ap.add_argument("--threads", type=int, default=1, help="compile the variants in this many threads")
-    ap.add_argument("--json", default=None)
-    a = ap.parse_args(argv)
+    a = add_options(ap, "json").parse_args(argv)
 
     from experiments._cli import fail, run_guarded, write_json_report
 

@@ -22,7 +22,6 @@ boxes, so all contact pairs) at 1, 4 and 16 lanes.
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import sys
 import time
@@ -96,15 +95,16 @@ def bench(config: str = "exp3", lanes=(1, 4, 16), n_steps: int = 100, geom=None)
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    from experiments._cli import add_options, parser
+
+    ap = parser("calibrate_amos", __doc__, epilog_from=None)
     ap.add_argument("--config", default="exp3")
     ap.add_argument("--seconds", type=float, default=40.0)
     ap.add_argument("--settle", type=float, default=10.0)
     ap.add_argument("--bench", action="store_true")
-    ap.add_argument("--geometry", action="append", default=[], metavar="KEY=VALUE",
-                    help="override an AmosGeometry field, e.g. --geometry walls=box (repeatable)")
-    ap.add_argument("--json", default=None, metavar="OUT", help="write the figures as JSON")
-    a = ap.parse_args(argv)
+    a = add_options(ap, "geometry", "json", geometry=dict(help="override an AmosGeometry field, e.g. --geometry "
+                                                                 "walls=box (repeatable)"),
+                    json=dict(help="write the figures as JSON")).parse_args(argv)
 
     try:
         geom = geometry_with(a.geometry)

@@ -14,13 +14,12 @@ the plain slide and the fitted contact turn. Runs on the CPU in about a minute (
 
 from __future__ import annotations
 
-import argparse
 import json
 import math
 import sys
 from pathlib import Path
 
-from experiments._cli import check_args, check_out_file, fail, run_guarded
+from experiments._cli import add_options, check_args, check_out_file, fail, parser, run_guarded
 
 # per robot: start offset from the wall (m), y of the start (m), control steps, default headings
 SETUPS = {"amos": (0.45, -3.0, 600), "nimm": (0.8, -20.0, 200)}
@@ -28,14 +27,12 @@ HEADINGS = (100, 105, 110, 120, 135, 150, 165)
 
 
 def build_parser():
-    ap = argparse.ArgumentParser(prog="python -m experiments.contact_turn", description=__doc__.split("\n\n")[0])
-    ap.add_argument("experiment", help="exp3 (AMOS) or exp2 (NIMM): whose robot and arena")
+    ap = parser("contact_turn", __doc__, "experiment", epilog_from=None,
+                experiment=dict(help="exp3 (AMOS) or exp2 (NIMM): whose robot and arena"))
     ap.add_argument("--headings", default=",".join(map(str, HEADINGS)), help="start headings (deg, CCW from +x)")
     ap.add_argument("--steps", type=int, default=None, help="control steps per run (default: AMOS 600, NIMM 200)")
-    ap.add_argument("--json", type=Path, default=None)
-    ap.add_argument("--geometry", action="append", default=[], metavar="KEY=VALUE",
-                    help="exp3: override an AmosGeometry field of the MJX hexapod (repeatable)")
-    return ap
+    return add_options(ap, "json", "geometry", json=dict(type=Path),
+                       geometry=dict(help="exp3: override an AmosGeometry field of the MJX hexapod (repeatable)"))
 
 
 def trajectory(cfg, physics: str, steps: int, geometry=()):

@@ -21,21 +21,17 @@ import json
 import sys
 from pathlib import Path
 
-from experiments._cli import check_args, check_out_file, fail, run_guarded
+from experiments._cli import add_options, check_args, check_out_file, fail, parser, run_guarded
 
 REFERENCE_WIDTH = 17
 
 
 def build_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="python -m experiments.layout_check", description=__doc__.split("\n\n")[0],
-                                 formatter_class=argparse.RawDescriptionHelpFormatter,
-                                 epilog="\n\n".join(__doc__.split("\n\n")[1:]))
-    ap.add_argument("experiment")
+    ap = parser("layout_check", __doc__, "experiment")
     ap.add_argument("--steps", type=int, default=8000, help="control steps per run (default 8000)")
     ap.add_argument("--widths", default="2,3,17,60,256", help="batch widths to compare (comma list)")
     ap.add_argument("--lane", type=int, default=3, help="the seed lane that is compared (default 3)")
-    ap.add_argument("--json", type=Path, default=None, help="write the result here")
-    return ap
+    return add_options(ap, "json", json=dict(type=Path, help="write the result here"))
 
 
 def main(argv=None) -> int:

@@ -41,51 +41,40 @@ def summarize(res, budget_s: float) -> dict:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from lmnav.envs.physics import BACKENDS
+    from experiments._cli import add_options, parser
 
-    ap = argparse.ArgumentParser(prog="python -m experiments.mjx_study", description=__doc__.split("\n\n")[0],
-                                 formatter_class=argparse.RawDescriptionHelpFormatter,
-                                 epilog="\n\n".join(__doc__.split("\n\n")[1:]))
-    ap.add_argument("experiment", help="exp1, exp2, exp3 or a YAML task file")
-    ap.add_argument("--physics", default="mjx", choices=BACKENDS,
-                    help="robot model: mjx (MuJoCo MJX rigid body, needs the [mjx] extra; default) or kinematic")
-    ap.add_argument("--seeds", type=int, default=16, help="seeds (lanes) of the one batched call (default 16)")
-    ap.add_argument("--condition", default=None, help="condition to run (default: the first)")
+    ap = parser("mjx_study", __doc__, "experiment", "physics", "seeds", "condition",
+                physics=dict(default="mjx", help="robot model: mjx (MuJoCo MJX rigid body, needs the [mjx] extra; "
+                                                 "default) or kinematic"),
+                seeds=dict(default=16, help="seeds (lanes) of the one batched call (default 16)"),
+                condition=dict(action="store", help="condition to run (default: the first)"))
     ap.add_argument("--epoch-cap", type=int, default=41,
                     help="trials per seed at most (sets learning.epoch_cap; default 41)")
     ap.add_argument("--budget-s", type=float, default=220.0,
                     help="wall-clock budget in seconds, compile included: the run stops after the first chunk "
                          "that ends past it (default 220)")
-    ap.add_argument("--chunk-steps", type=int, default=500,
-                    help="control steps per jitted chunk: the budget is checked between chunks (default 500)")
-    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                    help="override a config value, e.g. --set exploration.zeta=0.3 (repeatable)")
-    ap.add_argument("--json", default=None, metavar="OUT",
-                    help="also write the summary (per-step cost, per-seed progress) as JSON to OUT (checked "
-                         "writable before the run)")
-    ap.add_argument("--geometry", action="append", default=[], metavar="KEY=VALUE",
-                    help="exp3 --physics mjx: override an AmosGeometry field of the hexapod, e.g. walls=plane "
-                         "(repeatable; see docs/mjx_amos_cost.md)")
-    ap.add_argument("--checkpoint-dir", default=None, metavar="DIR",
-                    help="save the batched state after every chunk (resumable with --resume)")
-    ap.add_argument("--resume", action="store_true", help="continue from the newest checkpoint in --checkpoint-dir")
-    return ap
+    return add_options(ap, "chunk_steps", "set", "json", "geometry", "checkpoint_dir", "resume",
+                       chunk_steps=dict(default=500, help="control steps per jitted chunk: the budget is checked "
+                                                          "between chunks (default 500)"),
+                       json=dict(help="also write the summary (per-step cost, per-seed progress) as JSON to OUT "
+                                      "(checked writable before the run)"),
+                       geometry=dict(help="exp3 --physics mjx: override an AmosGeometry field of the hexapod, e.g. "
+                                          "walls=plane (repeatable; see docs/mjx_amos_cost.md)"),
+                       checkpoint_dir=dict(help="save the batched state after every chunk (resumable "
+                                                           "with --resume)"))
 
 
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
 
-    from experiments._cli import check_args, check_out_file, fail, parse_sets, run_guarded, write_json_report
+    from experiments._cli import check_args, check_out_file, fail, load_cfg, run_guarded, write_json_report
 
     def run() -> int:
         from lmnav import experiment
-        from lmnav.config import load_config
 
-        if args.seeds < 1 or args.chunk_steps < 1 or args.epoch_cap < 1 or not args.budget_s >= 0:
-            fail("--seeds, --chunk-steps and --epoch-cap must be positive, --budget-s >= 0")
         check_args(args)
         check_out_file(args.json, "--json")  # before the study, not after it
-        cfg = load_config(args.experiment, parse_sets(args.set) + [f"learning.epoch_cap={args.epoch_cap}"])
+        cfg = load_cfg(args, [f"learning.epoch_cap={args.epoch_cap}"])
         names = [c for c, _ in cfg.conditions]
         cond = args.condition or names[0]
         if cond not in names:

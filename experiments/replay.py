@@ -28,29 +28,25 @@ import argparse
 import sys
 from pathlib import Path
 
-from experiments._cli import check_args, check_out_dir, fail, run_guarded
+from experiments._cli import add_options, check_args, check_out_dir, fail, parser, run_guarded
 from lmnav.safeio import safe_name
 
 
 def build_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="python -m experiments.replay", description=__doc__.split("\n\n")[0],
-                                 formatter_class=argparse.RawDescriptionHelpFormatter,
-                                 epilog="\n\n".join(__doc__.split("\n\n")[1:]))
-    ap.add_argument("experiment", help="the experiment the policies were learned on (exp1, exp2, exp3 or a YAML path)")
+    ap = parser("replay", __doc__, "experiment",
+                experiment=dict(help="the experiment the policies were learned on (exp1, exp2, exp3 or a YAML path)"))
     ap.add_argument("--checkpoint", type=Path, required=True, metavar="DIR",
                     help="the --out directory of experiments.stats, or its policies/ subdirectory")
-    ap.add_argument("--seed", type=int, default=0, help="seed to replay (default 0)")
-    ap.add_argument("--condition", default=None, help="condition (default: the first one)")
-    ap.add_argument("--out", type=Path, default=None, help="output directory (default: DIR/replay)")
+    add_options(ap, "seed", "condition", "out", seed=dict(help="seed to replay (default 0)"),
+                condition=dict(action="store", help="condition (default: the first one)"),
+                out=dict(help="output directory (default: DIR/replay)"))
     ap.add_argument("--max-steps", type=int, default=None, help="cap on the control steps of the trial")
     ap.add_argument("--key", type=int, default=None,
                     help="PRNG seed of the sensor/motor noise (default: the one of the stats figures)")
     ap.add_argument("--animate", type=Path, default=None, metavar="PATH.gif",
                     help="write the learning of this seed (greedy path at every test trial) as a GIF")
-    from lmnav.envs.physics import BACKENDS
-
-    ap.add_argument("--physics", choices=BACKENDS, default=None,
-                    help="body of the greedy trial (default: the one the policies were learned with)")
+    add_options(ap, "physics", physics=dict(default=None, help="body of the greedy trial (default: the one the "
+                                                                "policies were learned with)"))
     ap.add_argument("--video", type=Path, default=None, metavar="PATH",
                     help="with --physics mjx: render the greedy trial (.gif, or .mp4 with ffmpeg)")
     ap.add_argument("--video-size", default="480x360", metavar="WxH", help="video frame size (default 480x360)")
@@ -118,6 +114,8 @@ def _check_same_run(path, results_dir: Path, meta) -> None:
 def _bad_meta(meta) -> str:
     """'' when every metadata field replay uses is plain data of the right type and length (the
     saved config itself is validated by config_from_dict, whose number parser runs no code)."""
+    from lmnav.envs.physics import BACKENDS, DEFAULT
+
     def lst(k, ok):
         v = meta.get(k)
         return isinstance(v, list) and all(ok(x) for x in v)
@@ -125,7 +123,7 @@ def _bad_meta(meta) -> str:
     is_int = lambda x: isinstance(x, int) and not isinstance(x, bool)  # noqa: E731
     checks = [
         ("experiment", isinstance(meta.get("experiment"), str)), ("config", isinstance(meta.get("config"), dict)),
-        ("physics", meta.get("physics", "kinematic") in ("kinematic", "mjx")),
+        ("physics", meta.get("physics", DEFAULT) in BACKENDS),
         ("seed", is_int(meta.get("seed"))), ("seeds_per_condition", is_int(meta.get("seeds_per_condition"))
                                                and meta["seeds_per_condition"] >= 1),
         ("condition_names", lst("condition_names", lambda x: isinstance(x, str)) and meta["condition_names"]),

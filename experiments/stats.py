@@ -29,38 +29,21 @@ import signal
 import sys
 from pathlib import Path
 
-from experiments._cli import (check_args, check_dir_arg, check_disjoint, check_out_dir, fail, parse_sets,
-                             run_guarded)
+from experiments._cli import (add_options, check_args, check_dir_arg, check_disjoint, check_out_dir, fail, load_cfg,
+                             parser, run_guarded)
 
 EXIT_INTERRUPTED = 130
 EXIT_STOPPED = 3
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from lmnav.envs.physics import BACKENDS, DEFAULT
-
-    ap = argparse.ArgumentParser(prog="python -m experiments.stats", description=__doc__.split("\n\n")[0],
-                                 formatter_class=argparse.RawDescriptionHelpFormatter,
-                                 epilog="\n\n".join(__doc__.split("\n\n")[2:]))
-    ap.add_argument("experiment", help="exp1, exp2, exp3 or a path to a YAML task file")
-    ap.add_argument("--seeds", type=int, default=None, help="seeds per condition (default: the config's)")
-    ap.add_argument("--seed", type=int, default=0, help="base PRNG seed (default 0)")
-    ap.add_argument("--out", type=Path, default=None, help="directory for stats.json, trials.csv, policies, figures")
-    ap.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE",
-                    help="override a config value, e.g. --set exploration.zeta=0.3 (repeatable)")
-    ap.add_argument("--physics", choices=BACKENDS, default=DEFAULT)
-    ap.add_argument("--condition", action="append", default=None, help="run only this condition (repeatable)")
-    ap.add_argument("--chunk-steps", type=int, default=100_000, help="control steps per jitted chunk (default 100000)")
-    ap.add_argument("--checkpoint-dir", type=Path, default=None, help="save the batched state after every chunk")
-    ap.add_argument("--resume", action="store_true", help="continue from the newest checkpoint in --checkpoint-dir")
+    ap = parser("stats", __doc__, "experiment", "seeds", "seed", "out", "set", "physics", "condition", "chunk_steps",
+                "checkpoint_dir", "resume", epilog_from=2,
+                out=dict(help="directory for stats.json, trials.csv, policies, figures"))
     ap.add_argument("--keep", type=int, default=3, help="checkpoints to keep (default 3)")
     ap.add_argument("--stop-after-chunks", type=int, default=None, metavar="K",
                     help="stop (saved, exit 3) after K chunks of this invocation, e.g. for time-limited jobs")
-    ap.add_argument("--no-figures", action="store_true", help="with --out: skip the figures")
-    ap.add_argument("--quiet", action="store_true", help="no progress output")
-    ap.add_argument("--progress-every", type=float, default=10.0, metavar="SECONDS",
-                    help="seconds between progress lines when stderr is not a terminal (default 10; 0: every chunk)")
-    return ap
+    return add_options(ap, "no_figures", "quiet", "progress_every")
 
 
 def main(argv=None) -> int:
@@ -88,17 +71,7 @@ def resume_command(argv: list[str]) -> str:
 
 
 def validate_args(args) -> None:
-    if args.seeds is not None and args.seeds < 1:
-        fail(f"--seeds: must be >= 1, got {args.seeds}")
     check_args(args)
-    if args.chunk_steps < 1:
-        fail(f"--chunk-steps: must be >= 1, got {args.chunk_steps}")
-    if args.keep < 1:
-        fail(f"--keep: must be >= 1, got {args.keep}")
-    if not args.progress_every >= 0:
-        fail(f"--progress-every: must be >= 0 seconds, got {args.progress_every}")
-    if args.stop_after_chunks is not None and args.stop_after_chunks < 1:
-        fail(f"--stop-after-chunks: must be >= 1, got {args.stop_after_chunks}")
     if args.resume and args.checkpoint_dir is None:
         fail("--resume needs --checkpoint-dir DIR (the directory the interrupted run saved to)")
     if args.no_figures and args.out is None:
@@ -111,12 +84,11 @@ def validate_args(args) -> None:
 
 def _main(args, argv) -> int:
     validate_args(args)
-    from lmnav.config import load_config
     from lmnav.experiment import prepare
     from lmnav.io.progress import Progress
     from lmnav.study import report, run_with_checkpoints, stderr_log, write_outputs
 
-    cfg = load_config(args.experiment, parse_sets(args.sets))
+    cfg = load_cfg(args)
     batch = prepare(cfg, args.seeds, args.seed, args.condition)  # validates conditions before any work
     from lmnav.envs.physics import body_unless_default
 

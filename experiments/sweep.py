@@ -21,16 +21,12 @@ from __future__ import annotations
 import argparse
 import itertools
 import sys
-from pathlib import Path
 
-from experiments._cli import check_args, check_out_dir, fail, parse_sets, run_guarded
+from experiments._cli import add_options, check_args, check_out_dir, fail, load_cfg, parse_sets, parser, run_guarded
 
 
 def build_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="python -m experiments.sweep", description=__doc__.split("\n\n")[0],
-                                 formatter_class=argparse.RawDescriptionHelpFormatter,
-                                 epilog=__doc__.split("\n\n", 2)[2])
-    ap.add_argument("experiment", help="exp1, exp2, exp3 or a path to a YAML task file")
+    ap = parser("sweep", __doc__, "experiment", epilog_from=2)
     ap.add_argument("--grid", action="append", default=[], metavar="KEY=SPEC",
                     help="a grid axis: KEY=START:STOP:NUM or KEY=V1,V2,... (repeatable)")
     ap.add_argument("--sample", type=int, default=None, metavar="N",
@@ -38,20 +34,13 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--range", dest="ranges", action="append", default=[], metavar="KEY=LO:HI",
                     help="with --sample: the range of a key (repeatable)")
     ap.add_argument("--sample-seed", type=int, default=0, help="PRNG seed of --sample (default 0)")
-    ap.add_argument("--seeds", type=int, default=None, help="seeds per configuration (default: the config's)")
-    ap.add_argument("--seed", type=int, default=0, help="base PRNG seed of the runs (default 0)")
-    ap.add_argument("--condition", action="append", default=None,
-                    help="sweep only this condition (repeatable; default: every condition of the config)")
-    ap.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE",
-                    help="override a config value for the whole sweep (static ones too), repeatable")
-    ap.add_argument("--out", type=Path, default=None, help="directory for sweep.csv, sweep.json, heatmaps")
-    ap.add_argument("--devices", type=int, default=None, help="shard over the first N devices (default: all)")
-    ap.add_argument("--chunk-steps", type=int, default=100_000, help="control steps per jitted chunk")
+    add_options(ap, "seeds", "seed", "condition", "set", "out", "devices", "chunk_steps",
+                seeds=dict(help="seeds per configuration (default: the config's)"),
+                condition=dict(help="sweep only this condition (repeatable; default: every condition of the config)"),
+                set=dict(help="override a config value for the whole sweep (static ones too), repeatable"),
+                out=dict(help="directory for sweep.csv, sweep.json, heatmaps"))
     ap.add_argument("--no-compact", action="store_true", help="keep finished lanes in the batch")
-    ap.add_argument("--no-figures", action="store_true", help="with --out: skip the heatmaps")
-    ap.add_argument("--quiet", action="store_true", help="no progress output")
-    ap.add_argument("--progress-every", type=float, default=10.0, help="seconds between progress lines (non-tty)")
-    return ap
+    return add_options(ap, "no_figures", "quiet", "progress_every", no_figures=dict(help="with --out: skip the heatmaps"))
 
 
 def main(argv=None) -> int:
@@ -95,18 +84,14 @@ def _main(args) -> int:
     import jax
 
     from lmnav import sweep as sw
-    from lmnav.config import config_to_dict, load_config
+    from lmnav.config import config_to_dict
     from lmnav.io.progress import Progress
     from lmnav.io.results import atomic_write_text, begin_outputs, dumps_json, finish_outputs, new_run_id
     from lmnav.safeio import out_file
 
-    if args.seeds is not None and args.seeds < 1:
-        fail("--seeds: must be >= 1")
-    if args.chunk_steps < 1:
-        fail("--chunk-steps: must be >= 1")
     check_args(args)
     check_out_dir(args.out, "--out")
-    cfg = load_config(args.experiment, parse_sets(args.sets))
+    cfg = load_cfg(args)
     spec = _spec(args)
     pl = sw.plan(cfg, spec, args.seeds, args.seed, args.condition)  # every check before any work
     if args.devices is not None:

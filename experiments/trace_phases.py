@@ -14,30 +14,26 @@ the trials named by --keep-paths).
 
 from __future__ import annotations
 
-import argparse
 import csv
 import sys
-from pathlib import Path
 
 import numpy as np
 
-from experiments._cli import check_dir_arg, parse_sets, run_guarded
+from experiments._cli import add_options, check_dir_arg, load_cfg, parser, run_guarded
 
 FIELDS = ("trial", "test", "mode", "phase", "steps", "end", "eps_abs", "eps_abs_start", "m_mean", "ico_frac",
           "ico_learned", "gated_frac", "a_abs", "u_abs", "min_dist", "punished", "w1_end", "wa_absmax_end")
 
 
 def build_parser():
-    ap = argparse.ArgumentParser(prog="python -m experiments.trace_phases", description=__doc__.split("\n\n")[0])
-    ap.add_argument("experiment")
+    ap = parser("trace_phases", __doc__, "experiment", epilog_from=None)
     ap.add_argument("--lane", type=int, default=0, help="seed index within the first condition (default 0)")
-    ap.add_argument("--seed", type=int, default=0, help="base PRNG seed, as experiments.stats --seed")
+    add_options(ap, "seed", seed=dict(help="base PRNG seed, as experiments.stats --seed"))
     ap.add_argument("--trials", type=int, default=200, help="trials to trace (default 200)")
     ap.add_argument("--chunk", type=int, default=20_000, help="control steps per scan chunk")
-    ap.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE")
+    add_options(ap, "set")
     ap.add_argument("--keep-paths", type=str, default="", help="comma-separated trial numbers whose path to keep")
-    ap.add_argument("--out", type=Path, required=True)
-    return ap
+    return add_options(ap, "out", out=dict(required=True))
 
 
 def trace(cfg, lane: int, seed: int, n_trials: int, chunk: int):
@@ -116,10 +112,8 @@ def summarise(cfg, st, recs):
 
 
 def _main(args) -> int:
-    from lmnav.config import load_config
-
     check_dir_arg(args.out, "--out")
-    cfg = load_config(args.experiment, parse_sets(args.sets))
+    cfg = load_cfg(args)
     st, recs, trials = trace(cfg, args.lane, args.seed, args.trials, args.chunk)
     rows, tests, bounds = summarise(cfg, st, recs)
     args.out.mkdir(parents=True, exist_ok=True)

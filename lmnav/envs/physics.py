@@ -7,6 +7,9 @@ one factory here.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+from typing import Any, Callable
+
 from lmnav.config import ConfigError
 from lmnav.envs.kinematic import KinematicBody
 from lmnav.params import Static
@@ -17,20 +20,57 @@ def _kinematic(static: Static):
                          static.collision, static.contact_turn, static.speed_lag, reset_pose=static.reset_pose)
 
 
-def _mjx(static: Static):
-    try:
-        if static.kind == "nimm":
-            from lmnav.envs.mjx_nimm import make_mjx_nimm_body
+@dataclass(frozen=True)
+class MJXRobot:
+    """One robot kind of the MJX backend: its default physics settings, its body factory
+    ``make(static, settings=defaults) -> Body`` and the camera distance (m) of its videos."""
 
-            return make_mjx_nimm_body(static)
-        from lmnav.envs.mjx_amos import make_mjx_amos_body
+    defaults: Any
+    make: Callable
+    camera_distance: float
 
+
+def _mjx_nimm() -> MJXRobot:
+    from lmnav.envs import mjx_nimm as m
+
+    return MJXRobot(m.NIMM_PHYSICS, m.make_mjx_nimm_body, 6.0)
+
+
+def _mjx_amos() -> MJXRobot:
+    from lmnav.envs import mjx_amos as m
+
+    def make(static: Static, geom=m.DEFAULT_GEOMETRY):
         if tuple(static.reset_pose) != tuple(static.start):
             raise ConfigError("robot.reset: the MJX AMOS body teleports to robot.start only; leave robot.reset null")
+        return m.make_mjx_amos_body(static, geom)
 
-        return make_mjx_amos_body(static)
-    except ImportError as e:  # mujoco / mujoco-mjx not installed
-        raise ConfigError(f"--physics mjx: MuJoCo MJX is not available ({e}); pip install -e .[mjx]") from None
+    return MJXRobot(m.DEFAULT_GEOMETRY, make, 2.5)
+
+
+# robot kind (robot.kind) -> its MJX robot; modules imported on first use (MuJoCo is an extra)
+MJX_ROBOTS = {"nimm": _mjx_nimm, "amos": _mjx_amos}
+
+
+def mjx_robot(kind: str) -> MJXRobot:
+    """The MJX entry of robot kind ``kind`` (ConfigError when MuJoCo MJX is not installed)."""
+    if kind not in MJX_ROBOTS:
+        raise ConfigError(f"robot.kind: no MJX body for {kind!r} (have: {', '.join(MJX_ROBOTS)})")
+    try:
+        return MJX_ROBOTS[kind]()
+    except ImportError as e:
+        raise _no_mjx(e) from None
+
+
+def _no_mjx(e: ImportError) -> ConfigError:  # mujoco / mujoco-mjx not installed
+    return ConfigError(f"--physics mjx: MuJoCo MJX is not available ({e}); pip install -e .[mjx]")
+
+
+def _mjx(static: Static):
+    robot = mjx_robot(static.kind)
+    try:
+        return robot.make(static)
+    except ImportError as e:
+        raise _no_mjx(e) from None
 
 
 _FACTORIES = {"kinematic": _kinematic, "mjx": _mjx}
