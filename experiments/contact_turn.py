@@ -47,10 +47,9 @@ def trajectory(cfg, physics: str, steps: int, geometry=()):
     from lmnav.params import params_from_config
 
     b = experiment.prepare(cfg, seeds=1)
-    if geometry and physics == "mjx" and b.static.kind == "amos":
-        from lmnav.envs.mjx_amos import geometry_with, make_mjx_amos_body
-
-        body = make_mjx_amos_body(b.static, geometry_with(geometry))
+    robot = phys.mjx_robot(b.static.kind) if geometry and physics == "mjx" else None
+    if robot is not None and robot.geometry is not None:
+        body = robot.make(b.static, robot.geometry(geometry))
     else:
         body = phys.make_body(b.static, physics)
     p = params_from_config(cfg)
@@ -128,12 +127,13 @@ def _main(args) -> int:
     if not headings or any(not 90.0 < h < 270.0 for h in headings):
         fail("--headings: each must point into the west wall (90 < heading < 270 deg)")
     if args.geometry:
-        from lmnav.envs.mjx_amos import geometry_with
+        from lmnav.envs.physics import mjx_robot
 
-        if kind != "amos":
+        robot = mjx_robot(kind)
+        if robot.geometry is None:
             fail("--geometry: only for the AMOS hexapod (exp3)")
         try:
-            geometry_with(args.geometry)
+            robot.geometry(args.geometry)
         except ValueError as e:
             fail(str(e))
     x_wall = base.arena.x_range[0]

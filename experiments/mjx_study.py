@@ -80,16 +80,17 @@ def main(argv=None) -> int:
         if cond not in names:
             fail(f"--condition {cond!r}: not one of {names}")
         body = None
-        if args.geometry:
-            if args.physics != "mjx" or cfg.robot.kind != "amos":
-                fail("--geometry: only for the MJX AMOS hexapod (exp3 --physics mjx)")
-            from lmnav.envs.mjx_amos import geometry_with, make_mjx_amos_body
+        from lmnav.envs.physics import mjx_robot
 
+        robot = mjx_robot(cfg.robot.kind) if args.physics == "mjx" else None
+        if args.geometry:
+            if robot is None or robot.geometry is None:
+                fail("--geometry: only for the MJX AMOS hexapod (exp3 --physics mjx)")
             try:
-                geom = geometry_with(args.geometry)
+                geom = robot.geometry(args.geometry)
             except ValueError as e:
                 fail(str(e))
-            body = make_mjx_amos_body(experiment.prepare(cfg, args.seeds, 0, [cond]).static, geom)
+            body = robot.make(experiment.prepare(cfg, args.seeds, 0, [cond]).static, geom)
         t0 = time.perf_counter()
 
         def progress(sm):
@@ -110,12 +111,10 @@ def main(argv=None) -> int:
                                        resume=args.resume, keep=1, body=body,
                                        should_stop=lambda: time.perf_counter() - t0 > args.budget_s)
         out = summarize(res, args.budget_s)
-        if body is not None or (args.physics == "mjx" and cfg.robot.kind == "amos"):
+        if robot is not None and robot.geometry is not None:
             import dataclasses
 
-            from lmnav.envs.mjx_amos import DEFAULT_GEOMETRY
-
-            out["geometry"] = dataclasses.asdict(body.geom if body is not None else DEFAULT_GEOMETRY)
+            out["geometry"] = dataclasses.asdict(body.geom if body is not None else robot.defaults)
         out.update(command="python -m experiments.mjx_study " + " ".join(argv if argv is not None else sys.argv[1:]),
                    resumed_from_chunk=res.extra.get("resumed_from_chunk"),
                    elapsed_total_s=res.extra.get("elapsed_total_s", res.wall_s))

@@ -8,7 +8,7 @@ one factory here.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any, Callable
+from typing import Any, Callable, Optional
 
 from lmnav.config import ConfigError
 from lmnav.envs.kinematic import KinematicBody
@@ -23,11 +23,13 @@ def _kinematic(static: Static):
 @dataclass(frozen=True)
 class MJXRobot:
     """One robot kind of the MJX backend: its default physics settings, its body factory
-    ``make(static, settings=defaults) -> Body`` and the camera distance (m) of its videos."""
+    ``make(static, settings=defaults) -> Body``, the camera distance (m) of its videos and, where
+    the CLIs' ``--geometry KEY=VALUE`` applies, ``geometry(sets) -> settings`` (ValueError if bad)."""
 
     defaults: Any
     make: Callable
     camera_distance: float
+    geometry: Optional[Callable] = None
 
 
 def _mjx_nimm() -> MJXRobot:
@@ -44,7 +46,7 @@ def _mjx_amos() -> MJXRobot:
             raise ConfigError("robot.reset: the MJX AMOS body teleports to robot.start only; leave robot.reset null")
         return m.make_mjx_amos_body(static, geom)
 
-    return MJXRobot(m.DEFAULT_GEOMETRY, make, 2.5)
+    return MJXRobot(m.DEFAULT_GEOMETRY, make, 2.5, m.geometry_with)
 
 
 # robot kind (robot.kind) -> its MJX robot; modules imported on first use (MuJoCo is an extra)
