@@ -1,7 +1,7 @@
 """Trace one seed step by step and summarise every (trial, phase): where tests stop, w1, |w_A|,
 the CACLA-gated fraction, the exploration amplitude and the ICO activity per phase.
 
-    python -m experiments.trace_phases exp4 [--lane I] [--trials N] [--set key=value ...] --out DIR
+    python -m experiments.trace_phases exp4 [--lane I] [--trials N] [--physics mjx] [--set key=value ...] --out DIR
 
 Runs lane I of the config's first condition (the key of ``experiments.stats``' lane I) alone, one
 ``lmnav.loop.make_step`` per control step inside ``lax.scan`` chunks, for N trials (or until it
@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import csv
 import sys
+from typing import Optional
 
 import numpy as np
 
@@ -31,22 +32,23 @@ def build_parser():
     add_options(ap, "seed", seed=dict(help="base PRNG seed, as experiments.stats --seed"))
     ap.add_argument("--trials", type=int, default=200, help="trials to trace (default 200)")
     ap.add_argument("--chunk", type=int, default=20_000, help="control steps per scan chunk")
-    add_options(ap, "set")
+    add_options(ap, "set", "physics")
     ap.add_argument("--keep-paths", type=str, default="", help="comma-separated trial numbers whose path to keep")
     return add_options(ap, "out", out=dict(required=True))
 
 
-def trace(cfg, lane: int, seed: int, n_trials: int, chunk: int):
+def trace(cfg, lane: int, seed: int, n_trials: int, chunk: int, physics: Optional[str] = None):
     """Per-step records of one lane for n_trials trials: dict of numpy arrays (T,)."""
     import jax
     import jax.numpy as jnp
 
     from lmnav import experiment, loop
+    from lmnav.envs.physics import DEFAULT, make_body
 
     batch = experiment.prepare(cfg, lane + 1, seed, [cfg.conditions[0][0]])
     st = batch.static
     p = jax.tree_util.tree_map(lambda a: a[lane], batch.params)
-    body = loop.make_body(st)
+    body = make_body(st, physics or DEFAULT)
     step = loop.make_step(st, body)
     s = loop.init_state(st, body, batch.keys[lane], p)
 
@@ -114,7 +116,7 @@ def summarise(cfg, st, recs):
 def _main(args) -> int:
     check_dir_arg(args.out, "--out")
     cfg = load_cfg(args)
-    st, recs, trials = trace(cfg, args.lane, args.seed, args.trials, args.chunk)
+    st, recs, trials = trace(cfg, args.lane, args.seed, args.trials, args.chunk, args.physics)
     rows, tests, bounds = summarise(cfg, st, recs)
     args.out.mkdir(parents=True, exist_ok=True)
     with open(args.out / "phases.csv", "w", newline="") as fh:
