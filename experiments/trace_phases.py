@@ -15,53 +15,48 @@ the trials named by --keep-paths).
 
 from __future__ import annotations
 
-import argparse
 import csv
 import sys
 from pathlib import Path
+from typing import Optional
 
 import numpy as np
 
-from experiments._cli import check_dir_arg, fail, parse_sets, run_guarded
+from experiments._cli import add_options, check_dir_arg, fail, load_cfg, parser, run_guarded
 
 FIELDS = ("trial", "test", "mode", "phase", "steps", "end", "x0", "y0", "psi0", "u_held", "psi_hold", "eps_abs", "eps_abs_start", "m_mean", "ico_frac",
           "ico_learned", "gated_frac", "a_abs", "u_abs", "min_dist", "punished", "w1_end", "wa_absmax_end")
 
 
 def build_parser():
-    ap = argparse.ArgumentParser(prog="python -m experiments.trace_phases", description=__doc__.split("\n\n")[0])
-    ap.add_argument("experiment")
+    ap = parser("trace_phases", __doc__, "experiment", epilog_from=None)
     ap.add_argument("--lane", type=int, default=0, help="seed index within the first condition (default 0)")
     ap.add_argument("--lanes", type=str, default="", help="comma-separated seed indices (one compile; DIR/laneI each)")
-    ap.add_argument("--seed", type=int, default=0, help="base PRNG seed, as experiments.stats --seed")
+    add_options(ap, "seed", seed=dict(help="base PRNG seed, as experiments.stats --seed"))
     ap.add_argument("--trials", type=int, default=200, help="trials to trace (default 200)")
     ap.add_argument("--chunk", type=int, default=20_000, help="control steps per scan chunk")
-    ap.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE")
-    from lmnav.envs.physics import BACKENDS, DEFAULT
-
-    ap.add_argument("--physics", choices=tuple(BACKENDS), default=DEFAULT, help="backend of the body (default: %(default)s)")
+    add_options(ap, "set", "physics")
     ap.add_argument("--keep-paths", type=str, default="", help="comma-separated trial numbers whose path to keep")
-    ap.add_argument("--out", type=Path, required=True)
-    return ap
+    return add_options(ap, "out", out=dict(required=True))
 
 
-def trace(cfg, lane: int, seed: int, n_trials: int, chunk: int, physics: str = "kinematic"):
+def trace(cfg, lane: int, seed: int, n_trials: int, chunk: int, physics: Optional[str] = None):
     """Per-step records of one lane for n_trials trials: dict of numpy arrays (T,)."""
     return next(trace_lanes(cfg, [lane], seed, n_trials, chunk, physics))[1:]
 
 
-def trace_lanes(cfg, lanes, seed: int, n_trials: int, chunk: int, physics: str = "kinematic"):
+def trace_lanes(cfg, lanes, seed: int, n_trials: int, chunk: int, physics: Optional[str] = None):
     """Yield (lane, static, records, trials) for each lane in turn; one jitted chunk for all of
     them (the lane's parameters are its argument)."""
     import jax
     import jax.numpy as jnp
 
     from lmnav import experiment, loop
-    from lmnav.envs.physics import make_body
+    from lmnav.envs.physics import DEFAULT, make_body
 
     batch = experiment.prepare(cfg, max(lanes) + 1, seed, [cfg.conditions[0][0]])
     st = batch.static
-    body = make_body(st, physics)
+    body = make_body(st, physics or DEFAULT)
     step = loop.make_step(st, body)
 
     def chunk_fn(s, p):
@@ -166,10 +161,8 @@ def write_trace(out: Path, cfg, st, recs, trials: int, keep_paths: str, lane: in
 
 
 def _main(args) -> int:
-    from lmnav.config import load_config
-
     check_dir_arg(args.out, "--out")
-    cfg = load_config(args.experiment, parse_sets(args.sets))
+    cfg = load_cfg(args)
     if args.lanes:
         try:
             lanes = sorted({int(t) for t in args.lanes.split(",") if t.strip()})
