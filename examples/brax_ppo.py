@@ -10,6 +10,8 @@ counter's +1 steps (spec §1.8), done = the learner loop's trial end. An episode
 The number that compares with the paper's learner is the env steps PPO needs until its
 deterministic policy reaches the final goal: ``eval/episode_subgoal`` = 3 (Exp. 1's three
 phases) and the mean evaluation reward ≈ 3 x 71 (every subgoal's 71 rewarded steps).
+At a real size (30 M env steps, 3 seeds, greedy success as a curve) see experiments/ppo_exp1.py
+and docs/ppo.md: with brax's usual settings PPO does not learn the whole task in that budget.
 
 Compatibility shim: brax 0.14.2's trainers call ``jax.device_put_replicated``, which jax removed
 (0.8+). :func:`install_jax_shim` puts back a version for the local devices (a stacked copy per

@@ -157,6 +157,65 @@ def print_run(seed: int, res: dict) -> None:
     print(f"  wall {res['wall_s']} s (evaluation {res['eval_s']} s)")
 
 
+def read_results(path) -> dict:
+    """A results file of this CLI (bounded size, JSON only, the keys the figure reads checked)."""
+    from lmnav.io.results import MAX_JSON_BYTES
+
+    p = Path(path)
+    if not p.is_file():
+        fail(f"--from-json: no such file {p}")
+    if p.stat().st_size > MAX_JSON_BYTES:
+        fail(f"--from-json: {p} is larger than {MAX_JSON_BYTES} bytes")
+    try:
+        d = json.loads(p.read_text())
+        ok = (isinstance(d, dict) and all(k in d for k in ("runs", "learner", "experiment", "device", "commit"))
+              and all(isinstance(r.get("curve"), list) for r in d["runs"]))
+    except (ValueError, AttributeError, TypeError):
+        ok = False
+    if not ok:
+        fail(f"--from-json: {p} is not a results file of experiments.ppo_exp1")
+    return d
+
+
+def plot_curves(out: dict, path) -> None:
+    """Greedy success and phases reached over env steps (one line per PPO seed), with the paper's
+    learner's median env steps to convergence (with / without ICO) as vertical lines."""
+    import io
+
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    from lmnav.io.results import atomic_write_bytes
+
+    fig = Figure(figsize=(8.0, 5.2), dpi=100)
+    FigureCanvasAgg(fig)
+    ax1, ax2 = fig.subplots(2, 1, sharex=True)
+    for i, run in enumerate(out["runs"]):
+        x, c = [r["env_steps"] / 1e6 for r in run["curve"]], f"C{i % 10}"
+        ax1.plot(x, [r["success"] for r in run["curve"]], marker=".", color=c, label=f"PPO seed {run['seed']}")
+        ax2.plot(x, [r["phases"] for r in run["curve"]], marker=".", color=c, label=f"PPO seed {run['seed']} greedy")
+        ax2.plot(x, [r["stoch_phases"] for r in run["curve"]], ls=":", color=c, alpha=0.8,
+                 label=f"PPO seed {run['seed']} stochastic")
+    for name, ls in (("with_ico", "--"), ("without_ico", "-.")):
+        d = out["learner"][name]
+        for ax in (ax1, ax2):
+            ax.axvline(d["steps_median"] / 1e6, color="k", ls=ls, lw=1,
+                       label=f"paper's learner {name.replace('_', ' ')}: median {d['steps_median'] / 1e6:.2f} M"
+                       if ax is ax1 else None)
+    ax1.set_ylabel("greedy success\n(all targets in order)")
+    ax1.set_ylim(-0.05, 1.05)
+    ax2.set_ylabel("phases completed (0-3)")
+    ax2.set_ylim(-0.1, 3.1)
+    ax2.set_xlabel("PPO env steps (millions)")
+    ax1.legend(fontsize=7, loc="upper right")
+    ax2.legend(fontsize=7, loc="upper right", ncol=2)
+    ax1.set_title(f"brax PPO on {out['experiment'].removeprefix('ppo_')} ({out['device']}, commit {out['commit'][:7]})",
+                  fontsize=9)
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", bbox_inches="tight")
+    atomic_write_bytes(Path(path), buf.getvalue())
+
+
 def study(config="exp1", timesteps=30_000_000, num_envs=64, episode_length=10_000, unroll_length=32,
           batch_size=64, num_minibatches=4, updates_per_batch=4, num_evals=61, eval_episodes=32,
           learning_rate=3e-4, entropy_cost=1e-3, discounting=0.999, hidden=64, seed=0, log=print):
@@ -245,9 +304,18 @@ def main(argv=None) -> int:
     ap.add_argument("--learner-lanes", default=str(LEARNER_LANES),
                     help="lanes CSV of the paper's learner (default docs/results/exp1_ablations_lanes.csv)")
     ap.add_argument("--json", default=None, metavar="OUT", help="write the results as JSON")
+    ap.add_argument("--figure", default=None, metavar="PNG", help="draw the curves (after the run, or of --from-json)")
+    ap.add_argument("--from-json", default=None, metavar="JSON", help="no training: draw --figure from this results file")
     a = ap.parse_args(argv)
 
     def go() -> int:
+        if a.from_json is not None:
+            if a.figure is None:
+                fail("--from-json: give --figure PNG")
+            check_out_file(a.figure, "--figure")
+            plot_curves(read_results(a.from_json), a.figure)
+            print(f"wrote {a.figure}")
+            return 0
         for name, (lo, hi) in BOUNDS.items():
             v = getattr(a, name)
             if not lo <= v <= hi:
@@ -260,6 +328,7 @@ def main(argv=None) -> int:
             fail(f"--batch-size x --num-minibatches ({a.batch_size * a.num_minibatches}) must be a multiple "
                  f"of --num-envs ({a.num_envs})")
         check_out_file(a.json, "--json")
+        check_out_file(a.figure, "--figure")
         learner = learner_steps(Path(a.learner_lanes))
         from lmnav.config import load_config
 
@@ -293,6 +362,9 @@ def main(argv=None) -> int:
             runs.append(dict(seed=seed, **res))
             print_run(seed, res)
             write_json_report(a.json, summary(runs))  # after every run: a cut-off study keeps its runs
+        if a.figure:
+            plot_curves(summary(runs), a.figure)
+            print(f"wrote {a.figure}")
         for name, d in learner.items():
             print(f"paper's learner {name}: {d['steps_mean']:,.0f} env steps mean, {d['steps_median']:,.0f} median "
                   f"({d['converged']}/{d['n']} converged)")
