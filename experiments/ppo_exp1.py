@@ -34,7 +34,6 @@ x 32 steps, 4 epochs per batch, episode_length 10000 (the task's trial cap).
 
 from __future__ import annotations
 
-import argparse
 import csv
 import json
 import math
@@ -44,7 +43,7 @@ import sys
 import time
 from pathlib import Path
 
-from experiments._cli import check_out_file, fail, run_guarded, write_json_report
+from experiments._cli import check_args, check_out_file, fail, parser, run_guarded, write_json_report
 
 ROOT = Path(__file__).resolve().parents[1]
 LEARNER_LANES = ROOT / "docs" / "results" / "exp1_ablations_lanes.csv"
@@ -281,9 +280,10 @@ def study(config="exp1", timesteps=30_000_000, num_envs=64, episode_length=10_00
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m experiments.ppo_exp1", description=__doc__.split("\n\n")[0],
-                                 formatter_class=argparse.RawDescriptionHelpFormatter,
-                                 epilog=__doc__.split("\n\n", 2)[2])
+    ap = parser("ppo_exp1", __doc__, "seed", "seeds", "json", epilog_from=2,
+                seed=dict(help="first PPO seed (default 0)"),
+                seeds=dict(default=1, help="PPO runs, seeds --seed.. (default 1), one after another"),
+                json=dict(help="write the results as JSON to OUT (rewritten after every run)"))
     ap.add_argument("--config", default="exp1", help="task config (default exp1)")
     ap.add_argument("--timesteps", type=int, default=30_000_000, help="PPO env steps per run (default 30,000,000)")
     ap.add_argument("--num-envs", type=int, default=64)
@@ -299,16 +299,14 @@ def main(argv=None) -> int:
     ap.add_argument("--entropy-cost", type=float, default=1e-3)
     ap.add_argument("--discounting", type=float, default=0.999)
     ap.add_argument("--hidden", type=int, default=64, help="width of the two hidden layers (default 64)")
-    ap.add_argument("--seed", type=int, default=0, help="first PPO seed (default 0)")
-    ap.add_argument("--seeds", type=int, default=1, help="PPO runs, seeds --seed.. (default 1), one after another")
     ap.add_argument("--learner-lanes", default=str(LEARNER_LANES),
                     help="lanes CSV of the paper's learner (default docs/results/exp1_ablations_lanes.csv)")
-    ap.add_argument("--json", default=None, metavar="OUT", help="write the results as JSON")
     ap.add_argument("--figure", default=None, metavar="PNG", help="draw the curves (after the run, or of --from-json)")
     ap.add_argument("--from-json", default=None, metavar="JSON", help="no training: draw --figure from this results file")
     a = ap.parse_args(argv)
 
     def go() -> int:
+        check_args(a)
         if a.from_json is not None:
             if a.figure is None:
                 fail("--from-json: give --figure PNG")
