@@ -14,12 +14,11 @@ the plain slide and the fitted contact turn. Runs on the CPU in about a minute (
 
 from __future__ import annotations
 
-import json
 import math
 import sys
 from pathlib import Path
 
-from experiments._cli import add_options, check_args, check_out_file, fail, parser, run_guarded
+from experiments._cli import add_options, check_args, check_out_file, fail, parser, run_guarded, write_json_report
 
 # per robot: start offset from the wall (m), y of the start (m), control steps, default headings
 SETUPS = {"amos": (0.45, -3.0, 600), "nimm": (0.8, -20.0, 200)}
@@ -165,10 +164,7 @@ def _main(args) -> int:
             print(f"{h:5.1f} {name:5s} " + " ".join(f"{math.degrees(t[i, 2]):4.0f}/{t[i, 1]:6.2f}"
                                                  for i in range(0, steps, every)))
         out["runs"][str(h)] = {k: t[::every].round(4).tolist() for k, t in rows.items()}
-    if args.json is not None:
-        from lmnav.io.results import atomic_write_text
-
-        atomic_write_text(args.json, json.dumps(out, indent=1) + "\n")
+    write_json_report(args.json, out)
     return 0
 
 
