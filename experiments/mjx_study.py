@@ -36,7 +36,13 @@ def summarize(res, budget_s: float) -> dict:
                epochs=np.asarray(res.epochs).tolist(), total_steps=steps.tolist(),
                converged=int(np.sum(res.converged)), trials=res.trials, test_phases_reached=tests,
                w1=np.asarray(res.w1).tolist())
-    out["us_per_control_step"] = 1e6 * res.wall_s / max(int(steps.max()), 1)
+    # this call's steps: a resumed run counted its earlier sessions' steps too (its slowest lane
+    # advances chunk_steps per chunk while it runs)
+    done = int(steps.max())
+    if res.extra.get("resumed_from_chunk") is not None:
+        done = min(done, int(res.extra["chunks_this_session"]) * int(res.extra["chunk_steps"]))
+    out["steps_this_call"] = done
+    out["us_per_control_step"] = 1e6 * res.wall_s / max(done, 1)
     return out
 
 
@@ -53,7 +59,7 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--budget-s", type=float, default=220.0,
                     help="wall-clock budget in seconds, compile included: the run stops after the first chunk "
                          "that ends past it (default 220)")
-    return add_options(ap, "chunk_steps", "set", "json", "geometry", "checkpoint_dir", "resume",
+    return add_options(ap, "chunk_steps", "set", "json", "geometry", "checkpoint_dir", "resume", "devices",
                        chunk_steps=dict(default=500, help="control steps per jitted chunk: the budget is checked "
                                                           "between chunks (default 500)"),
                        json=dict(help="also write the summary (per-step cost, per-seed progress) as JSON to OUT "
@@ -102,14 +108,14 @@ def main(argv=None) -> int:
         if args.checkpoint_dir is None:
             res = experiment.run_study(cfg, seeds=args.seeds, physics=args.physics, chunk_steps=args.chunk_steps,
                                        conditions=[cond], progress=progress, body=body,
-                                       on_chunk=lambda state: time.perf_counter() - t0 > args.budget_s)
+                                       on_chunk=lambda state: time.perf_counter() - t0 > args.budget_s, devices=args.devices)
         else:
             from lmnav.study import run_with_checkpoints
 
             res = run_with_checkpoints(cfg, seeds=args.seeds, physics=args.physics, chunk_steps=args.chunk_steps,
                                        conditions=[cond], progress=progress, checkpoint_dir=args.checkpoint_dir,
                                        resume=args.resume, keep=1, body=body,
-                                       should_stop=lambda: time.perf_counter() - t0 > args.budget_s)
+                                       should_stop=lambda: time.perf_counter() - t0 > args.budget_s, devices=args.devices)
         out = summarize(res, args.budget_s)
         if robot is not None and robot.geometry is not None:
             import dataclasses

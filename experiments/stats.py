@@ -38,7 +38,7 @@ EXIT_STOPPED = 3
 
 def build_parser() -> argparse.ArgumentParser:
     ap = parser("stats", __doc__, "experiment", "seeds", "seed", "out", "set", "physics", "condition", "chunk_steps",
-                "checkpoint_dir", "resume", epilog_from=2,
+                "checkpoint_dir", "resume", "devices", epilog_from=2,
                 out=dict(help="directory for stats.json, trials.csv, policies, figures"))
     ap.add_argument("--keep", type=int, default=3, help="checkpoints to keep (default 3)")
     ap.add_argument("--stop-after-chunks", type=int, default=None, metavar="K",
@@ -113,7 +113,7 @@ def _main(args, argv) -> int:
                                    chunk_steps=args.chunk_steps, progress=prog, conditions=args.condition,
                                    checkpoint_dir=args.checkpoint_dir, resume=args.resume, keep=args.keep,
                                    should_stop=lambda: interrupted["flag"], body=body,
-                                   stop_after_chunks=args.stop_after_chunks)
+                                   stop_after_chunks=args.stop_after_chunks, devices=args.devices)
     finally:
         signal.signal(signal.SIGINT, old)
         prog.close()

@@ -38,6 +38,16 @@ global changes); a jaxlib that does not know them gets a plain compile (and
 
 On the CPU, results are then a function of (key, device, these options): the same key gives the
 same bits whatever else runs in its batch (width >= 2).
+
+3. Host devices (speed). XLA:CPU runs one program on one thread, and a control step of a few
+dozen lanes is too small for its intra-op threads to help. :func:`apply_host_devices` (called on
+import of lmnav, before JAX starts its CPU backend) splits the CPU into
+``--xla_force_host_platform_device_count=N`` devices, N = the cores this process may use (at most
+:data:`MAX_HOST_DEVICES`), so that ``experiment.run_study`` can shard a study's lanes over them
+(``runner.study_devices``: every device at least 2 lanes, so a lane's bits stay those of the
+one-device run). Measured on the 2-core CPU, Exp. 1 at 60 lanes: 126 us per step on one device,
+88 us on two. ``LMNAV_CPU_DEVICES=N`` sets N (1: off); an ``XLA_FLAGS`` that already names the
+option wins; a process whose JAX backend started before lmnav was imported keeps one device.
 """
 
 from __future__ import annotations
@@ -101,5 +111,38 @@ def use_rolled_threefry() -> bool:
     return ok
 
 
+MAX_HOST_DEVICES = 8
+_HOST_FLAG = "--xla_force_host_platform_device_count"
+
+
+def host_device_count() -> int:
+    """N of :func:`apply_host_devices`: ``LMNAV_CPU_DEVICES`` if set, else the usable cores (<= 8)."""
+    env = os.environ.get("LMNAV_CPU_DEVICES", "").strip()
+    if env:
+        try:
+            n = int(env)
+        except ValueError:
+            n = 0
+        if not 1 <= n <= 1024:
+            raise ValueError(f"LMNAV_CPU_DEVICES: must be an integer between 1 and 1024, got {env!r}")
+        return n
+    try:
+        cores = len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):  # pragma: no cover - platforms without sched_getaffinity
+        cores = os.cpu_count() or 1
+    return max(1, min(cores, MAX_HOST_DEVICES))
+
+
+def apply_host_devices() -> str:
+    """Add ``--xla_force_host_platform_device_count=N`` to ``XLA_FLAGS`` (unless it names the option
+    or N is 1); returns XLA_FLAGS. Effective only before JAX starts its CPU backend."""
+    cur = os.environ.get("XLA_FLAGS", "")
+    n = host_device_count()
+    if n > 1 and _HOST_FLAG not in cur:
+        os.environ["XLA_FLAGS"] = f"{cur} {_HOST_FLAG}={n}".strip()
+    return os.environ.get("XLA_FLAGS", "")
+
+
 if os.environ.get("LMNAV_ROLLED_THREEFRY", "") not in ("1", "true", "yes"):
     use_unrolled_threefry()
+apply_host_devices()

@@ -232,9 +232,11 @@ def run_study(cfg: Config, seeds: Optional[int] = None, seed: int = 0, physics: 
               chunk_steps: int = 100_000, progress: Optional[Callable[[dict], None]] = None,
               state=None, on_chunk: Optional[Callable] = None, conditions=None, body=None,
               record_weights: bool = False, compact: bool = True, first_seed: int = 0,
-              batch: Optional[Batch] = None) -> StudyResult:
-    """Run every (condition, seed) lane of ``cfg`` to completion, on one device, through the
-    chunked runner (:func:`lmnav.runner.run`).
+              batch: Optional[Batch] = None, devices: Optional[int] = None) -> StudyResult:
+    """Run every (condition, seed) lane of ``cfg`` to completion through the chunked runner
+    (:func:`lmnav.runner.run`), its lanes sharded over :func:`lmnav.runner.study_devices` devices
+    (``devices``: at most that many; 1: one device). On the CPU a lane's result is bitwise the same
+    on any device count (every device runs at least 2 lanes: ``lmnav._xla_cpu``).
 
     The batch advances in jitted chunks of ``chunk_steps`` control steps. With ``compact`` the
     lanes that have finished leave the batch between chunks (:func:`lmnav.runner.compaction`).
@@ -250,8 +252,12 @@ def run_study(cfg: Config, seeds: Optional[int] = None, seed: int = 0, physics: 
     B = int(batch.keys.shape[0])
     if body is not None and state is None:  # a physics body enlarges the state: check with it
         check_lanes(B, batch.static, jax.tree_util.tree_map(lambda a: a[0], batch.params), "--seeds", body=body)
-    ex = runner.executor(batch.static, 1, body, record_weights)
-    r = runner.run(ex, batch.keys, batch.params, chunk_steps, state=state, progress=progress, on_chunk=on_chunk,
+    ex = runner.executor(batch.static, runner.study_devices(B, devices), body, record_weights)
+    keys, params = batch.keys, batch.params
+    if ex.n > 1:  # place the lanes (and a restored state) sharded over the devices
+        keys, params = ex.put_lanes(np.asarray(keys)), ex.put_lanes(jax.device_get(params))
+        state = None if state is None else ex.put_lanes(jax.device_get(state))
+    r = runner.run(ex, keys, params, chunk_steps, state=state, progress=progress, on_chunk=on_chunk,
                    select=None if compact else runner.every_lane(B))
     res = collect(cfg, batch, ex, r, physics)
     res.extra["stopped_early"] = r.stopped
@@ -267,4 +273,4 @@ def collect(cfg: Config, batch: Batch, ex: runner.Executor, r: runner.Run, physi
         experiment=cfg.name, physics=physics, conditions=batch.conditions, seeds=batch.seeds,
         condition_names=batch.condition_names,
         trials=[int(t) if c else None for t, c in zip(trials, fields["converged"])], **fields,
-        wall_s=r.wall_s, compile_s=r.compile_s, device=device_name())
+        wall_s=r.wall_s, compile_s=r.compile_s, device=runner.describe_devices(ex.devs))

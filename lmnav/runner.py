@@ -84,9 +84,28 @@ def bucket(n: int, full: int) -> int:
 
 
 def compact_width(n_running: int, full: int, multiple: int = 1) -> int:
-    """:func:`bucket` of the running lanes, rounded up to a multiple of ``multiple`` (the device count)."""
+    """:func:`bucket` of the running lanes, rounded up to a multiple of ``multiple`` (the device count);
+    with several devices at least 2 lanes each (a device's shard is a batch of its own, and a batch
+    of one is compiled differently: see :func:`bucket`)."""
     w = bucket(max(n_running, 1), full)
+    if multiple > 1:
+        w = max(w, 2 * multiple)
     return min(-(-w // multiple) * multiple, full)
+
+
+def study_devices(n_lanes: int, devices=None) -> int:
+    """How many devices a study of ``n_lanes`` lanes shards over: the available ones (or at most
+    ``devices``), no more than ``n_lanes // 2`` (each device at least 2 lanes) and a divisor of
+    ``n_lanes`` (no padding lanes, so a checkpoint holds the same lanes on any device count)."""
+    avail = len(jax.devices())
+    if devices is not None:
+        if isinstance(devices, bool) or not isinstance(devices, (int, np.integer)) or not 1 <= devices <= avail:
+            raise ConfigError(f"devices: must be an integer between 1 and {avail} (available), got {devices!r}")
+        avail = int(devices)
+    n = max(1, min(avail, int(n_lanes) // 2))
+    while n > 1 and n_lanes % n:
+        n -= 1
+    return n
 
 
 def compaction(full: int, multiple: int = 1) -> Callable:

@@ -223,7 +223,8 @@ def _resume_state(d: Path, batch, body, ident: dict, fp: str, chunk_steps: int):
 def run_with_checkpoints(cfg: Config, seeds=None, seed=0, physics=physics_registry.DEFAULT, chunk_steps=100_000,
                          progress=None, conditions=None, checkpoint_dir: Optional[Path] = None,
                          resume=False, keep=3, should_stop: Callable[[], bool] = lambda: False,
-                         body=None, stop_after_chunks: Optional[int] = None) -> StudyResult:
+                         body=None, stop_after_chunks: Optional[int] = None,
+                         devices: Optional[int] = None) -> StudyResult:
     """run_study plus orbax checkpoints of the whole batched state after every chunk.
 
     ``progress(summary)`` is called after every chunk (the keys of ``runner.progress_summary``
@@ -236,7 +237,8 @@ def run_with_checkpoints(cfg: Config, seeds=None, seed=0, physics=physics_regist
     two runs). With ``resume`` the newest checkpoint is restored and the run continues; refused
     (:class:`~lmnav.io.checkpoint.CheckpointError`) when there is none, when it was written for a
     different config / seeds / base seed / physics / conditions or chunk size, or when it is
-    truncated or corrupt. The per-lane results equal those of an uninterrupted run bit for bit.
+    truncated or corrupt. The per-lane results equal those of an uninterrupted run bit for bit
+    (on the CPU also when it resumes on another device count). ``devices``: as in ``run_study``.
     """
     from lmnav.io import checkpoint as ckpt
 
@@ -295,7 +297,8 @@ def run_with_checkpoints(cfg: Config, seeds=None, seed=0, physics=physics_regist
         return bool(should_stop()) or (stop_after_chunks is not None and counter["session"] >= stop_after_chunks)
 
     res = experiment.run_study(cfg, seeds=seeds, seed=seed, physics=physics, chunk_steps=chunk_steps,
-                               progress=grab, state=state, on_chunk=on_chunk, conditions=conditions, body=body)
+                               progress=grab, state=state, on_chunk=on_chunk, conditions=conditions, body=body,
+                               devices=devices)
     finalize(res)
     res.extra.update(chunk_steps=int(chunk_steps), widths=list(widths), chunks=counter["chunk"],
                      chunks_this_session=counter["session"], resumed_from_chunk=resumed_from,

@@ -20,7 +20,7 @@ import pytest
 from conftest import TINY, nontrivial_png, run_module
 
 from experiments import stats
-from lmnav import experiment, loop
+from lmnav import experiment, loop, runner
 from lmnav.config import load_config
 from lmnav.io import checkpoint as ckpt
 from lmnav.study import quiet_async_noise
@@ -83,7 +83,10 @@ def test_resumed_run_equals_uninterrupted_bitwise(runs):
         assert _leaves_equal(sa, sb), f"chunk {st} differs"
         assert meta_a["width"] == meta_b["width"] and meta_a["lanes_done"] == meta_b["lanes_done"]
         widths.append(meta_a["width"])
-    assert widths[0] == 4 and widths[-1] < 4, widths  # lanes were compacted
+    if runner.study_devices(4) == 1:
+        assert widths[0] == 4 and widths[-1] < 4, widths  # lanes were compacted
+    else:  # 4 lanes on 2 (host) devices: never below 2 lanes a device (test_host_devices compacts)
+        assert set(widths) == {4}, widths
     assert "resumed after chunk 1" in runs["b2"].stdout
 
 

@@ -10,7 +10,7 @@ from lmnav import runner
 def test_bucket_and_compact_width():
     assert [runner.bucket(n, 60) for n in (0, 1, 2, 3, 5, 17, 33, 60)] == [2, 2, 2, 4, 8, 32, 60, 60]
     assert runner.bucket(1, 1) == 1  # a one-lane batch stays at width 1
-    assert runner.compact_width(3, 64, multiple=8) == 8 and runner.compact_width(9, 64, multiple=8) == 16
+    assert runner.compact_width(3, 64, multiple=8) == 16 and runner.compact_width(17, 64, multiple=8) == 32  # >= 2 a device
     assert runner.compact_width(9, 12, multiple=8) == 12  # never wider than the batch
 
 

@@ -184,7 +184,8 @@ def test_tables_statistics():
 
 def test_sweep_equals_separate_batched_runs(cfg, swept):
     """A 2 x 2 grid x 4 seeds in one 16-lane call == 4 separate 4-lane runs with the same keys."""
-    assert swept.lanes == 16 and swept.padded_lanes == 16 and swept.n_devices == 1
+    # sharded over every (host) device, as a user gets it: lmnav makes one per core on the CPU
+    assert swept.lanes == 16 and swept.padded_lanes == 16 and swept.n_devices == jax.device_count()
     assert len(swept.table) == 4 and len(swept.per_seed) == 16
     assert list(swept.table["exploration.zeta"]) == [0.3, 0.3, 0.6, 0.6]
     assert list(swept.table["ico.mu"]) == [0.2, 0.5, 0.2, 0.5]
