@@ -67,7 +67,8 @@ def train(config: str = "exp1", timesteps: int = 2_000_000, num_envs: int = 256,
         unroll_length=unroll_length, batch_size=batch_size, num_minibatches=num_minibatches,
         num_updates_per_batch=num_updates_per_batch, num_evals=num_evals, num_eval_envs=num_eval_envs,
         learning_rate=learning_rate, entropy_cost=entropy_cost, discounting=discounting,
-        normalize_observations=True, deterministic_eval=True, seed=seed, progress_fn=progress)
+        normalize_observations=True, deterministic_eval=True, seed=seed, progress_fn=progress,
+        max_devices_per_host=1)  # one device: the shim above replicates onto one device only
     return make_policy, params, records
 
 

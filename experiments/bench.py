@@ -100,29 +100,36 @@ def lanes_batch(cfg, lanes: int):
     return b.static, jax.tree_util.tree_map(take, b.params), b.keys[:lanes]
 
 
-def bench_batch(cfg, lanes: int, steps: int, repeats: int, warmup: int, physics: str = "kinematic") -> dict:
+def bench_batch(cfg, lanes: int, steps: int, repeats: int, warmup: int, physics: str = "kinematic",
+                devices=None) -> dict:
+    """The batched chunk at ``lanes`` lanes, sharded over ``runner.study_devices(lanes, devices)``
+    devices (as ``run_study`` shards a study)."""
     import jax
-    import jax.numpy as jnp
+    import numpy as np
 
     from lmnav import _xla_cpu, loop, runner
     from lmnav.envs.physics import make_body
 
     static, params, keys = lanes_batch(cfg, lanes)
-    ex = runner.executor(static, 1, make_body(static, physics))  # a body given: a fresh (uncached) executor
+    n_dev = runner.study_devices(lanes, devices)
+    ex = runner.executor(static, n_dev, make_body(static, physics))  # a body given: a fresh (uncached) executor
+    if ex.n > 1:
+        keys, params = ex.put_lanes(np.asarray(keys)), ex.put_lanes(jax.device_get(params))
     t = time.perf_counter()
     s0 = jax.block_until_ready(ex.init(keys, params))
     init_s = time.perf_counter() - t
-    k = jnp.asarray(steps, jnp.int32)
+    k = ex.put_repl(np.asarray(steps, np.int32))
+    w = ex.put_repl(np.asarray(warmup, np.int32))
     t = time.perf_counter()
     compiled = _xla_cpu.compile(ex.chunk.lower(s0, params, k))
     compile_s = time.perf_counter() - t
     if warmup:
-        s0 = jax.block_until_ready(compiled(s0, params, jnp.asarray(warmup, jnp.int32)))
+        s0 = jax.block_until_ready(compiled(s0, params, w))
     s1, ts = _timed(lambda: jax.block_until_ready(compiled(s0, params, k)), repeats)
     done = int(loop.is_done(static, s1).sum())
     adv = jax.device_get(s1.task.total_steps - s0.task.total_steps)
     best = min(ts)
-    res = dict(lanes=lanes, steps=steps, warmup=warmup, init_s=init_s, compile_s=compile_s, run_s=ts,
+    res = dict(lanes=lanes, devices=ex.n, steps=steps, warmup=warmup, init_s=init_s, compile_s=compile_s, run_s=ts,
                run_s_best=best, us_per_step=best / steps * 1e6, lane_steps_per_s=lanes * steps / best,
                lanes_finished=done, steps_advanced_min=int(adv.min()), steps_advanced_max=int(adv.max()),
                trial_starts_in_window=int(jax.device_get(s1.task.epoch - s0.task.epoch).sum()))
@@ -252,20 +259,20 @@ def bench_mjx_breakdown(cfg, lanes: int, steps: int, repeats: int) -> list[dict]
     return out
 
 
-def bench_stats(name: str, sets: list[str], seeds: int | None, physics: str = "kinematic") -> dict:
+def bench_stats(name: str, sets: list[str], seeds: int | None, physics: str = "kinematic", devices=None) -> dict:
     from lmnav import experiment
     from lmnav.config import load_config
 
     cfg = load_config(name, sets)
     t = time.perf_counter()
-    res = experiment.run_study(cfg, seeds=seeds, physics=physics)
+    res = experiment.run_study(cfg, seeds=seeds, physics=physics, devices=devices)
     total = time.perf_counter() - t
     import numpy as np
 
     return dict(seeds_per_condition=seeds or cfg.seeds, lanes=len(res.conditions), total_s=total,
                 wall_s=res.wall_s, compile_s=res.compile_s, converged=int(np.sum(res.converged)),
                 total_steps_max=int(np.max(res.total_steps)), total_steps_sum=int(np.sum(res.total_steps)),
-                widths_compiled=res.extra.get("widths_compiled"))
+                widths_compiled=res.extra.get("widths_compiled"), device=res.device)
 
 
 def env_info() -> dict:
@@ -354,7 +361,9 @@ def main(argv=None) -> int:
     ap.add_argument("--skip-stats", action="store_true", help="leave out the full statistics call")
     ap.add_argument("--skip-loop", action="store_true", help="leave out baseline (a)")
     ap.add_argument("--skip-numpy", action="store_true", help="leave out baseline (b)")
-    add_options(ap, "set", "physics")
+    add_options(ap, "set", "physics", "devices",
+                devices=dict(help="shard the timed batches and the statistics call over at most N devices (default: "
+                                  "all, as a study shards: at least 2 lanes a device; 1: one device)"))
     ap.add_argument("--mjx-breakdown", type=int, default=None, metavar="LANES",
                     help="with --physics mjx: time the physics step's parts and solver variants at LANES lanes")
     args = add_options(ap, "json").parse_args(argv)
@@ -380,9 +389,9 @@ def main(argv=None) -> int:
         check_lane_count(cfg, max(lanes + [args.loop_lanes or 1]), "--lanes")
         out = dict(experiment=base.name, args=vars(args), env=env_info(), batch=[])
         for n in lanes:
-            r = bench_batch(cfg, n, args.steps, args.repeats, args.warmup, args.physics)
+            r = bench_batch(cfg, n, args.steps, args.repeats, args.warmup, args.physics, args.devices)
             out["batch"].append(r)
-            print(f"  lanes {n}: compile {r['compile_s']:.1f} s, {r['us_per_step']:.1f} us/step, "
+            print(f"  lanes {n} ({r['devices']} device{'s' if r['devices'] > 1 else ''}): compile {r['compile_s']:.1f} s, {r['us_per_step']:.1f} us/step, "
                   f"{r['lane_steps_per_s']:.3g} lane-steps/s", file=sys.stderr, flush=True)
         if args.mjx_breakdown:
             if args.physics != "mjx":
@@ -397,12 +406,12 @@ def main(argv=None) -> int:
             ls = args.loop_steps or args.steps
             batch = next((r for r in out["batch"] if r["lanes"] == nl and r["steps"] == ls and not args.warmup), None)
             if batch is None:
-                batch = bench_batch(cfg, nl, ls, args.repeats, 0, args.physics)
+                batch = bench_batch(cfg, nl, ls, args.repeats, 0, args.physics, 1)
                 out["loop_batch"] = batch
             out["loop"] = bench_loop(cfg, nl, ls, batch["run_s_best"], max(1, min(args.repeats, 2)), args.physics)
         if not args.skip_stats:
             print("  statistics call (run_study) ...", file=sys.stderr, flush=True)
-            out["stats"] = bench_stats(args.experiment, sets, args.seeds_stats, args.physics)
+            out["stats"] = bench_stats(args.experiment, sets, args.seeds_stats, args.physics, args.devices)
         print_table(out)
         write_json_report(args.json, out)
         return 0

@@ -60,6 +60,8 @@ def build_parser() -> argparse.ArgumentParser:
                     help="wall-clock budget in seconds, compile included: the run stops after the first chunk "
                          "that ends past it (default 220)")
     return add_options(ap, "chunk_steps", "set", "json", "geometry", "checkpoint_dir", "resume", "devices",
+                       devices=dict(help="shard the lanes over at most N devices (default 1 for MJX: an MJX lane's "
+                                         "last bits depend on its batch width, so sharding changes the results)"),
                        chunk_steps=dict(default=500, help="control steps per jitted chunk: the budget is checked "
                                                           "between chunks (default 500)"),
                        json=dict(help="also write the summary (per-step cost, per-seed progress) as JSON to OUT "

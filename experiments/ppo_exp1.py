@@ -264,7 +264,8 @@ def study(config="exp1", timesteps=30_000_000, num_envs=64, episode_length=10_00
               num_updates_per_batch=updates_per_batch, num_evals=num_evals, learning_rate=learning_rate,
               entropy_cost=entropy_cost, discounting=discounting, gae_lambda=0.95, clipping_epsilon=0.3,
               normalize_observations=True, reward_scaling=1.0, network_factory=net, seed=seed,
-              run_evals=False, progress_fn=progress, policy_params_fn=on_params)
+              run_evals=False, progress_fn=progress, policy_params_fn=on_params,
+              max_devices_per_host=1)  # one device (lmnav makes one per CPU core; the shim replicates onto one)
     wall = time.perf_counter() - t0
     for r in curve:
         r.update(train_metrics.get(r["env_steps"], {}))

@@ -39,7 +39,10 @@ EXIT_STOPPED = 3
 def build_parser() -> argparse.ArgumentParser:
     ap = parser("stats", __doc__, "experiment", "seeds", "seed", "out", "set", "physics", "condition", "chunk_steps",
                 "checkpoint_dir", "resume", "devices", epilog_from=2,
-                out=dict(help="directory for stats.json, trials.csv, policies, figures"))
+                out=dict(help="directory for stats.json, trials.csv, policies, figures"),
+                devices=dict(help="shard the lanes over at most N devices (default: every device for kinematic "
+                                  "physics, the same bits as one; 1 with --physics mjx, whose bits depend on the "
+                                  "batch width)"))
     ap.add_argument("--keep", type=int, default=3, help="checkpoints to keep (default 3)")
     ap.add_argument("--stop-after-chunks", type=int, default=None, metavar="K",
                     help="stop (saved, exit 3) after K chunks of this invocation, e.g. for time-limited jobs")

@@ -235,8 +235,10 @@ def run_study(cfg: Config, seeds: Optional[int] = None, seed: int = 0, physics: 
               batch: Optional[Batch] = None, devices: Optional[int] = None) -> StudyResult:
     """Run every (condition, seed) lane of ``cfg`` to completion through the chunked runner
     (:func:`lmnav.runner.run`), its lanes sharded over :func:`lmnav.runner.study_devices` devices
-    (``devices``: at most that many; 1: one device). On the CPU a lane's result is bitwise the same
-    on any device count (every device runs at least 2 lanes: ``lmnav._xla_cpu``).
+    (``devices``: at most that many; 1: one device). On the CPU a kinematic lane's result is bitwise
+    the same on any device count (every device runs at least 2 lanes: ``lmnav._xla_cpu``). A physics
+    ``body`` (MJX) runs on one device unless ``devices`` is given: its lanes' last bits depend on the
+    batch width, so sharding would change its statistics.
 
     The batch advances in jitted chunks of ``chunk_steps`` control steps. With ``compact`` the
     lanes that have finished leave the batch between chunks (:func:`lmnav.runner.compaction`).
@@ -252,6 +254,10 @@ def run_study(cfg: Config, seeds: Optional[int] = None, seed: int = 0, physics: 
     B = int(batch.keys.shape[0])
     if body is not None and state is None:  # a physics body enlarges the state: check with it
         check_lanes(B, batch.static, jax.tree_util.tree_map(lambda a: a[0], batch.params), "--seeds", body=body)
+    if devices is None and body is not None:
+        # a physics body's lanes are not layout-independent (MJX on the CPU: a seed's last bits depend on
+        # its batch width), so it shards only when asked: the MJX statistics stay those of one device
+        devices = 1
     ex = runner.executor(batch.static, runner.study_devices(B, devices), body, record_weights)
     keys, params = batch.keys, batch.params
     if ex.n > 1:  # place the lanes (and a restored state) sharded over the devices

@@ -21,6 +21,8 @@ def test_stats_exp1_mjx_two_seeds_end_to_end(env, tmp_path):
     assert payload["physics"] == "mjx"
     assert payload["config"]["learning"]["epoch_cap"] == 2
     assert payload["wall_s"] > 0 and payload["compile_s"] > 0 and payload["device"]
+    # MJX lanes' last bits depend on the batch width: a physics body stays on one device unless asked
+    assert " x" not in payload["device"], payload["device"]
     conds = payload["conditions"]
     assert sorted(conds) == ["with_ico", "without_ico"]
     with (out / "trials.csv").open(newline="") as f:
