@@ -108,13 +108,12 @@ def bench_batch(cfg, lanes: int, steps: int, repeats: int, warmup: int, physics:
     import numpy as np
 
     from lmnav import _xla_cpu, loop, runner
-    from lmnav.envs.physics import make_body
+    from lmnav.envs.physics import DEFAULT, make_body
 
     static, params, keys = lanes_batch(cfg, lanes)
-    n_dev = runner.study_devices(lanes, devices)
+    n_dev = runner.study_devices(lanes, devices, layout_independent=physics == DEFAULT)
     ex = runner.executor(static, n_dev, make_body(static, physics))  # a body given: a fresh (uncached) executor
-    if ex.n > 1:
-        keys, params = ex.put_lanes(np.asarray(keys)), ex.put_lanes(jax.device_get(params))
+    keys, params = ex.place(keys), ex.place(params)
     t = time.perf_counter()
     s0 = jax.block_until_ready(ex.init(keys, params))
     init_s = time.perf_counter() - t

@@ -254,16 +254,10 @@ def run_study(cfg: Config, seeds: Optional[int] = None, seed: int = 0, physics: 
     B = int(batch.keys.shape[0])
     if body is not None and state is None:  # a physics body enlarges the state: check with it
         check_lanes(B, batch.static, jax.tree_util.tree_map(lambda a: a[0], batch.params), "--seeds", body=body)
-    if devices is None and body is not None:
-        # a physics body's lanes are not layout-independent (MJX on the CPU: a seed's last bits depend on
-        # its batch width), so it shards only when asked: the MJX statistics stay those of one device
-        devices = 1
-    ex = runner.executor(batch.static, runner.study_devices(B, devices), body, record_weights)
-    keys, params = batch.keys, batch.params
-    if ex.n > 1:  # place the lanes (and a restored state) sharded over the devices
-        keys, params = ex.put_lanes(np.asarray(keys)), ex.put_lanes(jax.device_get(params))
-        state = None if state is None else ex.put_lanes(jax.device_get(state))
-    r = runner.run(ex, keys, params, chunk_steps, state=state, progress=progress, on_chunk=on_chunk,
+    n_dev = runner.study_devices(B, devices, layout_independent=body is None)
+    ex = runner.executor(batch.static, n_dev, body, record_weights)
+    state = None if state is None else ex.place(state)  # a restored state, sharded like the lanes
+    r = runner.run(ex, ex.place(batch.keys), ex.place(batch.params), chunk_steps, state=state, progress=progress, on_chunk=on_chunk,
                    select=None if compact else runner.every_lane(B))
     res = collect(cfg, batch, ex, r, physics)
     res.extra["stopped_early"] = r.stopped

@@ -93,10 +93,15 @@ def compact_width(n_running: int, full: int, multiple: int = 1) -> int:
     return min(-(-w // multiple) * multiple, full)
 
 
-def study_devices(n_lanes: int, devices=None) -> int:
+def study_devices(n_lanes: int, devices=None, layout_independent: bool = True) -> int:
     """How many devices a study of ``n_lanes`` lanes shards over: the available ones (or at most
     ``devices``), no more than ``n_lanes // 2`` (each device at least 2 lanes) and a divisor of
-    ``n_lanes`` (no padding lanes, so a checkpoint holds the same lanes on any device count)."""
+    ``n_lanes`` (no padding lanes, so a checkpoint holds the same lanes on any device count).
+    A step whose lanes are not ``layout_independent`` (a physics body such as MJX: a lane's last
+    bits depend on its batch width) gets one device unless ``devices`` asks for more, so that its
+    results stay those of one device."""
+    if devices is None and not layout_independent:
+        return 1
     avail = len(jax.devices())
     if devices is not None:
         if isinstance(devices, bool) or not isinstance(devices, (int, np.integer)) or not 1 <= devices <= avail:
@@ -178,6 +183,11 @@ class Executor:
         self.take_fn = jax.jit(take, out_shardings=self.lanes)
         self.put_fn = jax.jit(put, out_shardings=self.lanes)
         self.read_fn = jax.jit(lambda t: t, out_shardings=self.repl)
+
+    def place(self, tree):
+        """``tree`` (host or device arrays with a leading lane axis) for this executor: as it is on
+        one device, sharded over the lanes on several."""
+        return tree if self.n == 1 else self.put_lanes(jax.device_get(tree))
 
     def put_lanes(self, tree):
         """Host arrays with a leading lane axis -> device arrays (sharded over lanes)."""

@@ -102,3 +102,9 @@ def test_two_host_devices_give_the_one_device_bits(tmp_path):
     assert d["stopped"] and sorted(d["widths"]) == [4, 8]  # compacted, never below 2 lanes per device
     assert d["one"] == d["two"] == d["resumed"]
     assert max(d["one"]["steps"]) > 2 * 3000  # more than the two chunks before the stop
+
+
+def test_study_devices_keeps_a_layout_dependent_step_on_one_device(monkeypatch):
+    monkeypatch.setattr(runner.jax, "devices", lambda: [0, 1])
+    assert runner.study_devices(60, None, layout_independent=False) == 1
+    assert runner.study_devices(60, 2, layout_independent=False) == 2  # asked for: sharded
