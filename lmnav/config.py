@@ -630,9 +630,29 @@ def load_yaml(path: Path) -> dict:
 
 
 def load_config(name_or_path: str | os.PathLike, overrides: list[str] | tuple[str, ...] = ()) -> Config:
+    """The validated config of an experiment name or YAML path, with the user's ``--set`` overrides.
+
+    An override of a key that a condition also sets is refused: the condition would win, and the
+    ``--set`` would silently do nothing (``--set ico.enabled=false`` on exp2's ``with_ico``)."""
     path = resolve_config_path(name_or_path)
     cfg = config_from_dict(load_yaml(path))
-    return apply_overrides(cfg, overrides) if overrides else cfg
+    if not overrides:
+        return cfg
+    cfg = apply_overrides(cfg, overrides)
+    _check_not_shadowed(cfg, overrides)
+    return cfg
+
+
+def _check_not_shadowed(cfg: Config, overrides) -> None:
+    by_condition = [(name, k) for name, ov in cfg.conditions for k, _ in ov]
+    for ov in overrides:
+        key = ov.split("=", 1)[0].strip()
+        if key in ("variant", "conditions") or key.startswith("conditions."):
+            continue
+        for name, k in by_condition:
+            if k == key or k.startswith(key + ".") or key.startswith(k + "."):
+                raise ConfigError(f"--set {key}: conditions.{name} sets {k}, which overrides it in every run of "
+                                  f"that condition; change the condition instead (--set 'conditions={{...}}')")
 
 
 def _set_path(data, keys, value, full):

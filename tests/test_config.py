@@ -94,6 +94,28 @@ def test_yaml_is_loaded_safely(tmp_path):
         load_config(p)
 
 
+
+def test_set_of_a_key_that_a_condition_sets_is_refused(tmp_path):
+    """exp2's condition with_ico sets ico.enabled: true, so a plain --set ico.enabled=false would
+    silently do nothing; it is refused, naming the key. The condition itself can be changed."""
+    for ov in ("ico.enabled=false", "ico.enabled=true"):
+        with pytest.raises(ConfigError, match=r"^--set ico.enabled: conditions.with_ico sets ico.enabled"):
+            load_config("exp2", [ov])
+    exp1 = load_config("exp1", ["conditions={with_ico: {ico.enabled: true}, without_ico: {ico.enabled: false, ico.mu: 0.1}}"])
+    assert dict(exp1.conditions)["without_ico"] == (("ico.enabled", False), ("ico.mu", 0.1))
+    with pytest.raises(ConfigError, match=r"^--set ico.mu: conditions.without_ico sets ico.mu"):
+        load_config(
+            "exp1", ["conditions={with_ico: {ico.enabled: true}, without_ico: {ico.enabled: false, ico.mu: 0.1}}",
+                     "ico.mu=0.2"])
+    off = load_config("exp2", ["conditions={with_ico: {ico.enabled: false}}"])
+    assert dict(off.conditions)["with_ico"] == (("ico.enabled", False),)
+    assert load_config("exp2", ["ico.mu=0.2"]).ico.mu == 0.2  # a key no condition sets
+    out = tmp_path / "out"
+    r = subprocess.run([sys.executable, "-m", "experiments.stats", "exp2", "--set", "ico.enabled=false", "--out", str(out)],
+                       capture_output=True, text=True)
+    assert r.returncode == 2 and r.stderr.startswith("error: --set ico.enabled: conditions.with_ico sets ico.enabled")
+    assert len(r.stderr.strip().splitlines()) == 1 and not out.exists()
+
 def test_cli_bad_config_exits_2_without_traceback(tmp_path):
     bad = tmp_path / "bad.yaml"
     d = _base()
