@@ -23,15 +23,18 @@ import os
 import sys
 import time
 
-# XLA:GPU command-buffer (CUDA graph) settings; "+X" adds X to XLA's default command types
+# XLA:GPU command-buffer (CUDA graph) settings. Explicit lists: jax 0.11.2 refuses "+WHILE" as a
+# per-compile option ("not a valid enum value"; H100, 2026-12-22), so "cb_while" names the default
+# types (FUSION, CUBLAS, CUBLASLT, CUSTOM_CALL, CUDNN) plus WHILE and CONDITIONAL
+CB_WHILE = "FUSION,CUBLAS,CUBLASLT,CUSTOM_CALL,CUDNN,WHILE,CONDITIONAL"
 VARIANTS = {
     "default": {},
     "cb_off": {"xla_gpu_enable_command_buffer": ""},
-    "cb_while": {"xla_gpu_enable_command_buffer": "+WHILE,+CONDITIONAL"},
-    "cb_while_min1": {"xla_gpu_enable_command_buffer": "+WHILE,+CONDITIONAL", "xla_gpu_graph_min_graph_size": 1},
+    "cb_while": {"xla_gpu_enable_command_buffer": CB_WHILE},
+    "cb_while_min1": {"xla_gpu_enable_command_buffer": CB_WHILE, "xla_gpu_graph_min_graph_size": 1},
     "cb_all_min1": {"xla_gpu_enable_command_buffer": "FUSION,CUBLAS,CUBLASLT,CUSTOM_CALL,CUDNN,DYNAMIC_SLICE_FUSION,"
                                                      "WHILE,CONDITIONAL", "xla_gpu_graph_min_graph_size": 1},
-    "cb_while_conc": {"xla_gpu_enable_command_buffer": "+WHILE,+CONDITIONAL", "xla_gpu_graph_min_graph_size": 1,
+    "cb_while_conc": {"xla_gpu_enable_command_buffer": CB_WHILE, "xla_gpu_graph_min_graph_size": 1,
                       "xla_gpu_graph_enable_concurrent_region": True},
     "cpu_plain": None,  # CPU: a plain compile (no lmnav._xla_cpu options)
     "block": {},  # default options, the step traced scatter-free (lmnav.learner.agent.SCATTER_WINDOW = False)

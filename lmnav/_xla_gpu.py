@@ -17,7 +17,9 @@ import os
 # the candidate set (the whole control loop as one CUDA graph with conditional nodes); not on by
 # default until it is measured on a GPU at this commit (docs/benchmarks_latency.md says why not yet):
 # enable with LMNAV_GPU_FLAGS="$(python -c 'from lmnav import _xla_gpu; print(*_xla_gpu.CANDIDATE)')"
-CANDIDATE = ("--xla_gpu_enable_command_buffer=+WHILE,+CONDITIONAL", "--xla_gpu_graph_min_graph_size=1")
+# (an explicit list of command types: jax 0.11.2 refuses "+WHILE" as a per-compile option)
+CANDIDATE = ("--xla_gpu_enable_command_buffer=FUSION,CUBLAS,CUBLASLT,CUSTOM_CALL,CUDNN,WHILE,CONDITIONAL",
+             "--xla_gpu_graph_min_graph_size=1")
 GPU_FLAGS: tuple[str, ...] = ()
 
 
