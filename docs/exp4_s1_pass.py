@@ -207,10 +207,14 @@ def print_tables(dirs):
         print(f"| {k} | " + " | ".join(c.get(k, "") for c in cols) + " |")
 
 
+def git_show(gitdir: Path, path: str) -> str:
+    """A file of the mirror's HEAD, as text (read from the bare git directory; nothing is downloaded)."""
+    return subprocess.run(["git", "--git-dir", str(gitdir), "show", f"HEAD:{path}"],
+                          check=True, capture_output=True, text=True).stdout
+
+
 def authors_rows(gitdir: Path, name: str):
-    txt = subprocess.run(["git", "--git-dir", str(gitdir), "show", f"HEAD:{AUTHORS_FILE.replace('actor', name)}"],
-                         check=True, capture_output=True, text=True).stdout
-    return np.loadtxt(io.StringIO(txt))
+    return np.loadtxt(io.StringIO(git_show(gitdir, AUTHORS_FILE.replace("actor", name))))
 
 
 def authors(gitdir: Path):

@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import io
 import math
 import sys
 import time
@@ -41,7 +42,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from exp4_s1_pass import authors_rows  # noqa: E402
+from exp4_s1_pass import authors_rows, git_show  # noqa: E402
 
 FIELDS = ("lane", "trial", "variant", "steps", "reached", "ph0_steps", "ph0_learn", "ph0_gated", "ph0_ico_steps",
           "ph0_e_ico_sum", "ph0_abs_e_mean", "min_s1", "d_switch", "locked", "dC0", "dC0_authors", "corr_C0", "dC1",
@@ -57,12 +58,7 @@ def parse_trials(s: str):
 
 
 def ico_log(gitdir: Path):
-    import io
-    import subprocess
-    txt = subprocess.run(["git", "--git-dir", str(gitdir), "show",
-                          "HEAD:archive/bassel/nimm/nimm_rl_ico_mg_large_environment/sim/ICO_weight"],
-                         check=True, capture_output=True, text=True).stdout
-    return np.loadtxt(io.StringIO(txt))
+    return np.loadtxt(io.StringIO(git_show(gitdir, "archive/bassel/nimm/nimm_rl_ico_mg_large_environment/sim/ICO_weight")))
 
 
 def corr(a, b):

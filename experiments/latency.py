@@ -23,10 +23,9 @@ import os
 import sys
 import time
 
-# XLA:GPU command-buffer (CUDA graph) settings. Explicit lists: jax 0.11.2 refuses "+WHILE" as a
-# per-compile option ("not a valid enum value"; H100, 2026-12-22), so "cb_while" names the default
-# types (FUSION, CUBLAS, CUBLASLT, CUSTOM_CALL, CUDNN) plus WHILE and CONDITIONAL
-CB_WHILE = "FUSION,CUBLAS,CUBLASLT,CUSTOM_CALL,CUDNN,WHILE,CONDITIONAL"
+from lmnav._xla_gpu import COMMAND_BUFFER_TYPES as CB_WHILE  # the types of lmnav's CANDIDATE
+
+# XLA:GPU command-buffer (CUDA graph) settings, as explicit lists of command types
 VARIANTS = {
     "default": {},
     "cb_off": {"xla_gpu_enable_command_buffer": ""},

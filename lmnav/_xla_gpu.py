@@ -17,9 +17,10 @@ import os
 # the candidate set (the whole control loop as one CUDA graph with conditional nodes); not on by
 # default until it is measured on a GPU at this commit (docs/benchmarks_latency.md says why not yet):
 # enable with LMNAV_GPU_FLAGS="$(python -c 'from lmnav import _xla_gpu; print(*_xla_gpu.CANDIDATE)')"
-# (an explicit list of command types: jax 0.11.2 refuses "+WHILE" as a per-compile option)
-CANDIDATE = ("--xla_gpu_enable_command_buffer=FUSION,CUBLAS,CUBLASLT,CUSTOM_CALL,CUDNN,WHILE,CONDITIONAL",
-             "--xla_gpu_graph_min_graph_size=1")
+# XLA's default command types plus WHILE and CONDITIONAL, as an explicit list: jax 0.11.2 refuses
+# "+WHILE" as a per-compile option ("not a valid enum value"; H100, 2026-12-22)
+COMMAND_BUFFER_TYPES = "FUSION,CUBLAS,CUBLASLT,CUSTOM_CALL,CUDNN,WHILE,CONDITIONAL"
+CANDIDATE = (f"--xla_gpu_enable_command_buffer={COMMAND_BUFFER_TYPES}", "--xla_gpu_graph_min_graph_size=1")
 GPU_FLAGS: tuple[str, ...] = ()
 
 

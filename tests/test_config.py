@@ -94,7 +94,6 @@ def test_yaml_is_loaded_safely(tmp_path):
         load_config(p)
 
 
-
 def test_set_of_a_key_that_a_condition_sets_is_refused(tmp_path):
     """exp2's condition with_ico sets ico.enabled: true, so a plain --set ico.enabled=false would
     silently do nothing; it is refused, naming the key. The condition itself can be changed."""
@@ -115,6 +114,7 @@ def test_set_of_a_key_that_a_condition_sets_is_refused(tmp_path):
                        capture_output=True, text=True)
     assert r.returncode == 2 and r.stderr.startswith("error: --set ico.enabled: conditions.with_ico sets ico.enabled")
     assert len(r.stderr.strip().splitlines()) == 1 and not out.exists()
+
 
 def test_cli_bad_config_exits_2_without_traceback(tmp_path):
     bad = tmp_path / "bad.yaml"
