@@ -107,7 +107,7 @@ def bench_batch(cfg, lanes: int, steps: int, repeats: int, warmup: int, physics:
     import jax
     import numpy as np
 
-    from lmnav import _xla_cpu, loop, runner
+    from lmnav import loop, runner
     from lmnav.envs.physics import DEFAULT, make_body
 
     static, params, keys = lanes_batch(cfg, lanes)
@@ -120,7 +120,7 @@ def bench_batch(cfg, lanes: int, steps: int, repeats: int, warmup: int, physics:
     k = ex.put_repl(np.asarray(steps, np.int32))
     w = ex.put_repl(np.asarray(warmup, np.int32))
     t = time.perf_counter()
-    compiled = _xla_cpu.compile(ex.chunk.lower(s0, params, k))
+    compiled = ex.compile(ex.chunk.lower(s0, params, k))  # the runner's options (GPU: command buffers)
     compile_s = time.perf_counter() - t
     if warmup:
         s0 = jax.block_until_ready(compiled(s0, params, w))

@@ -9,7 +9,10 @@ Every (variant, unroll) pair is compiled from the same lowered chunk (the unroll
 the graph, so one lowering per factor); the timed calls alternate between the pairs round by
 round (a loaded machine then slows all of them alike) and the best round is reported. Each pair's
 final state is compared bit for bit with the first pair's (``same_state``): a compile option or
-an unroll factor must not change a lane's numbers.
+an unroll factor must not change a lane's numbers. ``repeatable`` compares a pair's first two
+calls (the same executable on the same input): False means the device itself is not run-to-run
+exact there (e.g. atomic scatter-adds on a GPU), so a False ``same_state`` says nothing of the
+option.
 
 Variants are named sets of XLA compile options (:data:`VARIANTS`); on the CPU ``default`` is
 ``lmnav._xla_cpu``'s. ``--profile`` runs one pair under ``jax.profiler`` and reads the trace:
@@ -187,14 +190,16 @@ def main(argv=None) -> int:
                 pairs[(v, u)] = (c, rec)
                 print(f"  compiled {v} unroll {u}: {rec['compile_s']:.1f} s, {rec['fusions']} fusions",
                       file=sys.stderr, flush=True)
-        ref = None
+        ref, own = None, {}
         for r in range(args.rounds + 1):  # round 0: warm-up (first call, allocations)
             for key, (c, rec) in pairs.items():
                 t = time.perf_counter()
                 s1 = jax.block_until_ready(c(s0, params, k))
                 dt = time.perf_counter() - t
-                if r == 0:
+                if r <= 1:
                     leaves = [np.asarray(x) for x in jax.tree_util.tree_leaves(s1)]
+                if r == 0:
+                    own[key] = leaves
                     if ref is None:
                         ref = leaves
                     rec["same_state"] = all(np.array_equal(a, b, equal_nan=True) for a, b in zip(ref, leaves))
@@ -202,6 +207,8 @@ def main(argv=None) -> int:
                     rec["trial_starts"] = int(np.asarray(s1.task.epoch - s0.task.epoch).sum())
                 else:
                     rec["run_s"].append(dt)
+                if r == 1:  # the same executable on the same input again: is the device run-to-run exact?
+                    rec["repeatable"] = all(np.array_equal(a, b, equal_nan=True) for a, b in zip(own.pop(key), leaves))
         out = dict(experiment=args.experiment, physics=args.physics, lanes=args.lanes, steps=args.steps,
                    env=bench.env_info(), xla_flags=os.environ.get("XLA_FLAGS", ""), pairs=[],
                    failed=out_err)
@@ -223,10 +230,10 @@ def main(argv=None) -> int:
         print(f"\n== {args.experiment} ({args.physics}), {args.lanes} lanes, {args.steps} steps, on "
               f"{out['env']['device_kind']}; load {out['env'].get('loadavg')}")
         print(f"{'variant':>16} {'unroll':>6} {'us/step':>9} {'median':>9} {'fusions':>7} {'whiles':>6} "
-              f"{'conds':>5} {'compile s':>9} same")
+              f"{'conds':>5} {'compile s':>9} same repeatable")
         for r in out["pairs"]:
             print(f"{r['variant']:>16} {r['unroll']:>6} {r['us_per_step']:>9.1f} {r['us_per_step_median']:>9.1f} "
-                  f"{r['fusions']:>7} {r['whiles']:>6} {r['conditionals']:>5} {r['compile_s']:>9.1f} {r['same_state']}")
+                  f"{r['fusions']:>7} {r['whiles']:>6} {r['conditionals']:>5} {r['compile_s']:>9.1f} {r['same_state']} {r.get('repeatable')}")
         for prof in out["profiles"]:
             for pl in prof.get("planes", []):
                 print(f"profile {prof['variant']}:{prof['unroll']} {pl['plane']} / {pl['line']}: "

@@ -61,9 +61,12 @@ _done = False
 _options_ok: bool | None = None
 
 
-def compile(lowered):
-    """``lowered.compile()``, with :data:`CPU_COMPILE_OPTIONS` on CPU where the jaxlib knows them."""
+def compile(lowered, gpu_options: dict | None = None):
+    """``lowered.compile()``, with :data:`CPU_COMPILE_OPTIONS` on CPU where the jaxlib knows them,
+    and with ``gpu_options`` (``lmnav._xla_gpu.compile_options``) on a GPU."""
     global _options_ok
+    if gpu_options and jax.default_backend() == "gpu":
+        return lowered.compile(compiler_options=dict(gpu_options))
     if (jax.default_backend() == "cpu" and _options_ok is not False
             and os.environ.get("LMNAV_PLAIN_COMPILE", "") not in ("1", "true", "yes")):
         try:

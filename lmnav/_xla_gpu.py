@@ -8,6 +8,13 @@ conditional nodes), into command buffers (CUDA graphs), which launch as one.
 names the option (yours win) or ``LMNAV_GPU_FLAGS=0``; ``LMNAV_GPU_FLAGS="--flag=v ..."``
 replaces them (this is applied before JAX starts its backend, so every CLI gets it). XLA:CPU ignores them. They change how kernels are launched, not what they compute
 (``experiments.latency`` compares the final loop state bit for bit; docs/benchmarks_latency.md).
+
+Per compilation, :func:`compile_options` gives the options that lmnav's runner compiles a control
+loop chunk with on a GPU: :data:`COMMAND_BUFFERS` for the kinematic step, none for an MJX body.
+Measured on an H100 (docs/benchmarks_latency.md): the kinematic Exp. 1 statistics call 138.3 s ->
+118.1 s with ``trials.csv`` and ``tests.csv`` byte-identical; the MJX NIMM step 980 -> 1,147 us
+(slower), so MJX keeps XLA's defaults. ``LMNAV_GPU_COMMAND_BUFFERS=0``, or an ``XLA_FLAGS`` that
+names ``xla_gpu_enable_command_buffer``, leaves them off.
 """
 
 from __future__ import annotations
@@ -22,6 +29,20 @@ import os
 COMMAND_BUFFER_TYPES = "FUSION,CUBLAS,CUBLASLT,CUSTOM_CALL,CUDNN,WHILE,CONDITIONAL"
 CANDIDATE = (f"--xla_gpu_enable_command_buffer={COMMAND_BUFFER_TYPES}", "--xla_gpu_graph_min_graph_size=1")
 GPU_FLAGS: tuple[str, ...] = ()
+# the same set as per-compile options (what lmnav's runner uses for the kinematic step on a GPU)
+COMMAND_BUFFERS = {"xla_gpu_enable_command_buffer": COMMAND_BUFFER_TYPES, "xla_gpu_graph_min_graph_size": 1}
+_OFF = ("0", "off", "no", "false")
+
+
+def compile_options(kinematic: bool) -> dict:
+    """XLA:GPU compile options for a control loop chunk: :data:`COMMAND_BUFFERS` for the kinematic
+    step, ``{}`` for an MJX body, with ``LMNAV_GPU_COMMAND_BUFFERS=0``, or where ``XLA_FLAGS``
+    already names the option. The caller applies them only when compiling for a GPU."""
+    if not kinematic or os.environ.get("LMNAV_GPU_COMMAND_BUFFERS", "").strip().lower() in _OFF:
+        return {}
+    if "xla_gpu_enable_command_buffer" in os.environ.get("XLA_FLAGS", ""):
+        return {}
+    return dict(COMMAND_BUFFERS)
 
 
 def flags() -> tuple[str, ...]:

@@ -30,7 +30,7 @@ from typing import Any, Callable, Optional
 import jax
 import numpy as np
 
-from lmnav import _xla_cpu, loop
+from lmnav import _xla_cpu, _xla_gpu, loop
 from lmnav.config import ConfigError
 
 HISTORY_FIELDS = ("steps", "reached", "test", "w1", "wa_absmax", "gated")
@@ -162,6 +162,10 @@ class Executor:
         self.static, self.devs = static, list(devs)
         self.n = len(self.devs)
         self.compiled: dict[int, Any] = {}  # batch width -> compiled chunk
+        # on a GPU: command buffers for the kinematic step (lmnav._xla_gpu.compile_options)
+        from lmnav.envs.kinematic import KinematicBody
+
+        self.gpu_options = _xla_gpu.compile_options(body is None or isinstance(body, KinematicBody))
         vinit, chunk, _ = loop.make_batch(static, body, record_weights)
         done = lambda s: loop.is_done(static, s)  # noqa: E731
         if self.n == 1:
@@ -225,8 +229,12 @@ class Executor:
         """The chunk compiled for the batch width of ``s`` (once per width)."""
         w = int(s.task.epoch.shape[0])
         if w not in self.compiled:
-            self.compiled[w] = _xla_cpu.compile(self.chunk.lower(s, p, k))
+            self.compiled[w] = self.compile(self.chunk.lower(s, p, k))
         return self.compiled[w]
+
+    def compile(self, lowered):
+        """Compile a lowered chunk of this executor with lmnav's options for the backend."""
+        return _xla_cpu.compile(lowered, self.gpu_options)
 
 
 _EXEC_CACHE: dict = {}

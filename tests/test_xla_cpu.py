@@ -88,3 +88,34 @@ def test_lane_results_do_not_depend_on_batch_layout():
         for a, b in zip(jax.tree_util.tree_leaves(ref), jax.tree_util.tree_leaves(got)):
             np.testing.assert_array_equal(a, b, err_msg=f"width {width} position {pos}")
     assert _xla_cpu.layout_independent()
+
+
+def test_gpu_compile_options_choice(monkeypatch):
+    # command buffers for the kinematic step only, off on request or where XLA_FLAGS names them
+    from lmnav import _xla_gpu
+
+    monkeypatch.delenv("LMNAV_GPU_COMMAND_BUFFERS", raising=False)
+    monkeypatch.setenv("XLA_FLAGS", "--xla_force_host_platform_device_count=2")
+    assert _xla_gpu.compile_options(True) == {"xla_gpu_enable_command_buffer": _xla_gpu.COMMAND_BUFFER_TYPES,
+                                              "xla_gpu_graph_min_graph_size": 1}
+    assert "WHILE" in _xla_gpu.COMMAND_BUFFER_TYPES.split(",") and "+" not in _xla_gpu.COMMAND_BUFFER_TYPES
+    assert _xla_gpu.compile_options(False) == {}
+    monkeypatch.setenv("LMNAV_GPU_COMMAND_BUFFERS", "0")
+    assert _xla_gpu.compile_options(True) == {}
+    monkeypatch.delenv("LMNAV_GPU_COMMAND_BUFFERS")
+    monkeypatch.setenv("XLA_FLAGS", "--xla_gpu_enable_command_buffer=FUSION")
+    assert _xla_gpu.compile_options(True) == {}
+
+
+def test_gpu_options_leave_a_cpu_compile_alone():
+    # on the CPU the runner's GPU options are not passed to XLA: the same program as without them
+    from lmnav import _xla_gpu, runner
+    from lmnav.config import load_config
+    from lmnav import experiment
+
+    lo = jax.jit(lambda x: jnp.cumsum(jnp.sin(x) * 3.0)).lower(jnp.ones(40))
+    opts = {"xla_gpu_enable_command_buffer": _xla_gpu.COMMAND_BUFFER_TYPES, "xla_gpu_graph_min_graph_size": 1}
+    assert _xla_cpu.compile(lo, opts).as_text() == _xla_cpu.compile(lo).as_text()
+    batch = experiment.prepare(load_config("exp1"), seeds=2)
+    ex = runner.executor(batch.static, 1)
+    assert ex.gpu_options == _xla_gpu.compile_options(True) != {}
