@@ -38,6 +38,9 @@ VARIANTS = {
                                                      "WHILE,CONDITIONAL", "xla_gpu_graph_min_graph_size": 1},
     "cb_while_conc": {"xla_gpu_enable_command_buffer": CB_WHILE, "xla_gpu_graph_min_graph_size": 1,
                       "xla_gpu_graph_enable_concurrent_region": True},
+    # GPU run-to-run determinism (atomic scatter-adds and the like replaced by deterministic kernels)
+    "det_ops": {"xla_gpu_deterministic_ops": True},
+    "det_excl": {"xla_gpu_exclude_nondeterministic_ops": True},
     "cpu_plain": None,  # CPU: a plain compile (no lmnav._xla_cpu options)
     "block": {},  # default options, the step traced scatter-free (lmnav.learner.agent.SCATTER_WINDOW = False)
     # CPU: lmnav._xla_cpu's options plus one more (thunk scheduling / threading levers)

@@ -26,6 +26,7 @@ from flax import struct
 from lmnav import rbf, schedule
 from lmnav.envs import sensors as sensors_mod
 from lmnav.envs.nav import NavEnv, build_input  # noqa: F401  (loop.build_input: re-exported)
+from lmnav.envs.kinematic import KinematicBody
 from lmnav.envs.physics import make_body
 from lmnav.learner.agent import SCATTER_WINDOW, Agent, AgentState, Percept, Schedule, tree_where  # noqa: F401
 from lmnav.nested_loop import GPU_UNROLL, advance, default_unroll  # noqa: F401  (re-exported)
@@ -182,9 +183,10 @@ def make_batch(static: Static, body=None, record_weights: bool = False, unroll: 
     whole carry is needed; finished lanes keep their frozen results (see make_step).
     Results equal jax.vmap(make_run(...)) lane by lane.
     """
+    kinematic = body is None or isinstance(body, KinematicBody)
     body = body or make_body(static)
     k = _Kernel(static, body)
-    unroll = default_unroll() if unroll is None else int(unroll)
+    unroll = default_unroll(kinematic) if unroll is None else int(unroll)
     vstart = jax.vmap(k.trial_start)
 
     def vcontrol(s, p, gate=None):

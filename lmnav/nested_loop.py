@@ -55,13 +55,17 @@ def advance(start, control, pending, running, s, p, max_steps, unroll=1):
     return jax.lax.while_loop(outer_cond, outer_body, (s, jnp.asarray(0, I32)))[0]
 
 
-def default_unroll() -> int:
+def default_unroll(kinematic: bool = True) -> int:
     """Control steps per inner loop iteration: ``LMNAV_UNROLL`` if set, else 1 on the CPU (no
-    per-iteration synchronisation there) and :data:`GPU_UNROLL` off it."""
+    per-iteration synchronisation there) and for an MJX body (a ~1 ms step: nothing to amortise),
+    and :data:`GPU_UNROLL` for the kinematic step on a GPU."""
     env = os.environ.get("LMNAV_UNROLL", "").strip()
     if env:
         return max(1, int(env))
-    return 1 if jax.default_backend() == "cpu" else GPU_UNROLL
+    return GPU_UNROLL if kinematic and jax.default_backend() != "cpu" else 1
 
 
-GPU_UNROLL = 1
+# Measured on an H100 (docs/benchmarks_latency.md, 2026-12-22): the kinematic Exp. 1 statistics
+# call (command buffers on) ran 123.0 s at 1 step per iteration and 95.2 s at 4 (compile 16.3 s ->
+# 53.8 s), with trials.csv and tests.csv byte-identical.
+GPU_UNROLL = 4

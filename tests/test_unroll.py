@@ -35,3 +35,18 @@ def test_default_unroll_is_one_on_cpu(monkeypatch):
     assert jax.default_backend() != "cpu" or loop.default_unroll() == 1
     monkeypatch.setenv("LMNAV_UNROLL", "4")
     assert loop.default_unroll() == 4
+
+
+def test_default_unroll_per_backend_and_body(monkeypatch):
+    # GPU_UNROLL for the kinematic step off the CPU; 1 for an MJX body and on the CPU; env wins
+    from lmnav import nested_loop
+
+    monkeypatch.delenv("LMNAV_UNROLL", raising=False)
+    monkeypatch.setattr(nested_loop.jax, "default_backend", lambda: "gpu")
+    assert nested_loop.default_unroll(True) == nested_loop.GPU_UNROLL == 4
+    assert nested_loop.default_unroll(False) == 1
+    monkeypatch.setenv("LMNAV_UNROLL", "2")
+    assert nested_loop.default_unroll(False) == 2
+    monkeypatch.delenv("LMNAV_UNROLL")
+    monkeypatch.setattr(nested_loop.jax, "default_backend", lambda: "cpu")
+    assert nested_loop.default_unroll(True) == 1
