@@ -1,4 +1,4 @@
-"""XLA:GPU settings for lmnav's control loop (speed only), set before JAX starts its backend.
+"""XLA:GPU settings for lmnav's control loop (speed, and run-to-run exactness for MJX).
 
 A control step at a small batch is a few dozen tiny kernels; the GPU waits on launches, and
 each iteration of the step's ``lax.while_loop`` copies its predicate to the host. XLA can record
@@ -10,19 +10,20 @@ replaces them (this is applied before JAX starts its backend, so every CLI gets 
 (``experiments.latency`` compares the final loop state bit for bit; docs/benchmarks_latency.md).
 
 Per compilation, :func:`compile_options` gives the options that lmnav's runner compiles a control
-loop chunk with on a GPU: :data:`COMMAND_BUFFERS` for the kinematic step, none for an MJX body.
+loop chunk with on a GPU: :data:`COMMAND_BUFFERS` for the kinematic step, :data:`DETERMINISTIC` for
+an MJX body.
 Measured on an H100 (docs/benchmarks_latency.md): the kinematic Exp. 1 statistics call 138.3 s ->
-118.1 s with ``trials.csv`` and ``tests.csv`` byte-identical; the MJX NIMM step 980 -> 1,147 us
-(slower), so MJX keeps XLA's defaults. ``LMNAV_GPU_COMMAND_BUFFERS=0``, or an ``XLA_FLAGS`` that
-names ``xla_gpu_enable_command_buffer``, leaves them off.
+123.0 s with ``trials.csv`` and ``tests.csv`` byte-identical; the MJX NIMM step 1,041 -> 1,188 us
+(slower), so an MJX body gets no command-buffer change. It gets :data:`DETERMINISTIC` instead:
+with XLA's defaults the MJX step is not run-to-run exact on a GPU (the kinematic step is).
 """
 
 from __future__ import annotations
 
 import os
 
-# the candidate set (the whole control loop as one CUDA graph with conditional nodes); not on by
-# default until it is measured on a GPU at this commit (docs/benchmarks_latency.md says why not yet):
+# the candidate set (the whole control loop as one CUDA graph with conditional nodes) as global
+# XLA_FLAGS; lmnav itself applies the same set per compile (COMMAND_BUFFERS below), so GPU_FLAGS stays empty:
 # enable with LMNAV_GPU_FLAGS="$(python -c 'from lmnav import _xla_gpu; print(*_xla_gpu.CANDIDATE)')"
 # XLA's default command types plus WHILE and CONDITIONAL, as an explicit list: jax 0.11.2 refuses
 # "+WHILE" as a per-compile option ("not a valid enum value"; H100, 2026-12-22)
@@ -34,13 +35,27 @@ COMMAND_BUFFERS = {"xla_gpu_enable_command_buffer": COMMAND_BUFFER_TYPES, "xla_g
 _OFF = ("0", "off", "no", "false")
 
 
+# an MJX step compiled with XLA's defaults is not run-to-run exact on a GPU (H100: the same
+# executable on the same input gave other bits); these make it so, at 1,048 -> 1,589 us per step
+DETERMINISTIC = {"xla_gpu_deterministic_ops": True}
+
+
+def _off(name: str) -> bool:
+    return os.environ.get(name, "").strip().lower() in _OFF
+
+
 def compile_options(kinematic: bool) -> dict:
-    """XLA:GPU compile options for a control loop chunk: :data:`COMMAND_BUFFERS` for the kinematic
-    step, ``{}`` for an MJX body, with ``LMNAV_GPU_COMMAND_BUFFERS=0``, or where ``XLA_FLAGS``
-    already names the option. The caller applies them only when compiling for a GPU."""
-    if not kinematic or os.environ.get("LMNAV_GPU_COMMAND_BUFFERS", "").strip().lower() in _OFF:
-        return {}
-    if "xla_gpu_enable_command_buffer" in os.environ.get("XLA_FLAGS", ""):
+    """XLA:GPU compile options for a control loop chunk. The kinematic step: :data:`COMMAND_BUFFERS`
+    (off with ``LMNAV_GPU_COMMAND_BUFFERS=0`` or where ``XLA_FLAGS`` names the option). An MJX
+    body: :data:`DETERMINISTIC`, so that a run stays a function of its key (off with
+    ``LMNAV_GPU_DETERMINISTIC=0``, or where ``XLA_FLAGS`` names it). The caller applies them
+    only when compiling for a GPU."""
+    flags = os.environ.get("XLA_FLAGS", "")
+    if not kinematic:
+        if _off("LMNAV_GPU_DETERMINISTIC") or "xla_gpu_deterministic_ops" in flags:
+            return {}
+        return dict(DETERMINISTIC)
+    if _off("LMNAV_GPU_COMMAND_BUFFERS") or "xla_gpu_enable_command_buffer" in flags:
         return {}
     return dict(COMMAND_BUFFERS)
 

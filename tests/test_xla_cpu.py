@@ -91,15 +91,20 @@ def test_lane_results_do_not_depend_on_batch_layout():
 
 
 def test_gpu_compile_options_choice(monkeypatch):
-    # command buffers for the kinematic step only, off on request or where XLA_FLAGS names them
+    # command buffers for the kinematic step, deterministic ops for an MJX body; each off on
+    # request or where XLA_FLAGS names it
     from lmnav import _xla_gpu
 
     monkeypatch.delenv("LMNAV_GPU_COMMAND_BUFFERS", raising=False)
+    monkeypatch.delenv("LMNAV_GPU_DETERMINISTIC", raising=False)
     monkeypatch.setenv("XLA_FLAGS", "--xla_force_host_platform_device_count=2")
     assert _xla_gpu.compile_options(True) == {"xla_gpu_enable_command_buffer": _xla_gpu.COMMAND_BUFFER_TYPES,
                                               "xla_gpu_graph_min_graph_size": 1}
     assert "WHILE" in _xla_gpu.COMMAND_BUFFER_TYPES.split(",") and "+" not in _xla_gpu.COMMAND_BUFFER_TYPES
+    assert _xla_gpu.compile_options(False) == {"xla_gpu_deterministic_ops": True}
+    monkeypatch.setenv("LMNAV_GPU_DETERMINISTIC", "0")
     assert _xla_gpu.compile_options(False) == {}
+    monkeypatch.delenv("LMNAV_GPU_DETERMINISTIC")
     monkeypatch.setenv("LMNAV_GPU_COMMAND_BUFFERS", "0")
     assert _xla_gpu.compile_options(True) == {}
     monkeypatch.delenv("LMNAV_GPU_COMMAND_BUFFERS")
