@@ -73,13 +73,64 @@ def _compile(lowered, name: str, profiling: bool = False):
     return lowered.compile(compiler_options=opts) if opts else lowered.compile()
 
 
+def _lower_block(static, body, unroll: int, s0, params, k):
+    """The chunk lowered with the scatter-free window update (variant ``block``)."""
+    import jax
+
+    from lmnav import loop
+    from lmnav.learner import agent as agent_mod
+
+    old = agent_mod.SCATTER_WINDOW
+    agent_mod.SCATTER_WINDOW = False
+    try:
+        return jax.jit(loop.make_batch(static, body, unroll=unroll)[1]).lower(s0, params, k)
+    finally:
+        agent_mod.SCATTER_WINDOW = old
+
+
 def _fusions(compiled) -> dict:
     import re
 
     txt = compiled.as_text()
     return dict(fusions=len(re.findall(r" fusion\(", txt)), whiles=txt.count(" while("),
                 conditionals=txt.count(" conditional("), scatters=len(re.findall(r" scatter\(", txt)),
-                custom_calls=txt.count(" custom-call("))
+                custom_calls=txt.count(" custom-call("), body_copies=step_body_copies(txt))
+
+
+def step_body_copies(hlo_text: str) -> int:
+    """``copy`` instructions in the control-step body of an optimised HLO module: the body of the
+    inner ``while`` of :func:`lmnav.nested_loop.advance` (the second level of loops below the
+    entry; loops that XLA:CPU makes of scatters sit below it and are not counted). These are
+    loop-carried buffers that XLA's copy insertion duplicates on every iteration (a value moved to
+    another tuple slot, or read after its slot was overwritten in place); on a GPU each one is a
+    ``memcpy32_post`` kernel. With ``unroll`` K the body holds K steps."""
+    import re
+
+    comps, cur, entry = {}, None, None
+    for line in hlo_text.splitlines():
+        m = re.match(r"^(ENTRY )?(%?[\w.\-]+) ", line)
+        if m and line.rstrip().endswith("{"):
+            cur = m.group(2).lstrip("%")
+            comps[cur] = []
+            entry = cur if m.group(1) else entry
+        elif cur is not None:
+            comps[cur].append(line)
+
+    def loops_below(name, seen=()):  # while bodies reached from ``name`` without entering a while
+        out, lines = [], comps.get(name, [])
+        for ln in lines:
+            if " while(" in ln:
+                out += re.findall(r"body=%?([\w.\-]+)", ln)
+            else:
+                for c in re.findall(r"(?:calls|to_apply|true_computation|false_computation)=%?([\w.\-]+)", ln) + [
+                        x.strip().lstrip("%") for g in re.findall(r"branch_computations=\{([^}]*)\}", ln)
+                        for x in g.split(",")]:
+                    if c not in seen:
+                        out += loops_below(c, seen + (name,))
+        return out
+
+    inner = {b for outer in set(loops_below(entry)) for b in loops_below(outer)} if entry else set()
+    return sum(sum(1 for ln in comps.get(b, []) if re.search(r"\s=\s\S+ copy\(", ln)) for b in inner)
 
 
 def _profile(compiled, s0, p, k, steps: int, outdir: str) -> dict:
@@ -166,17 +217,7 @@ def main(argv=None) -> int:
             lowered = jax.jit(chunk).lower(s0, params, k)
             lower_s = time.perf_counter() - t
             for v in names:
-                if v == "block":
-                    from lmnav.learner import agent as agent_mod
-
-                    old = agent_mod.SCATTER_WINDOW
-                    agent_mod.SCATTER_WINDOW = False
-                    try:
-                        lowered_v = jax.jit(loop.make_batch(static, body, unroll=u)[1]).lower(s0, params, k)
-                    finally:
-                        agent_mod.SCATTER_WINDOW = old
-                else:
-                    lowered_v = lowered
+                lowered_v = _lower_block(static, body, u, s0, params, k) if v == "block" else lowered
                 t = time.perf_counter()
                 try:
                     c = _compile(lowered_v, v)
@@ -223,9 +264,12 @@ def main(argv=None) -> int:
         for spec in [x for x in (args.profile or "").split(",") if x]:
             v, _, u = spec.partition(":")
             u = int(u or unrolls[0])
-            vinit, chunk, _ = loop.make_batch(static, body, unroll=u)
             kp = jnp.asarray(args.profile_steps, jnp.int32)
-            c = _compile(jax.jit(chunk).lower(s0, params, kp), v, profiling=True)
+            if v == "block":  # the scatter-free step, as timed above
+                lowered_p = _lower_block(static, body, u, s0, params, kp)
+            else:
+                lowered_p = jax.jit(loop.make_batch(static, body, unroll=u)[1]).lower(s0, params, kp)
+            c = _compile(lowered_p, v, profiling=True)
             jax.block_until_ready(c(s0, params, kp))
             outdir = os.path.join("/tmp", f"trace_{v}_u{u}_{os.getpid()}")
             out["profiles"].append(dict(variant=v, unroll=u, steps=args.profile_steps,
@@ -233,10 +277,10 @@ def main(argv=None) -> int:
         print(f"\n== {args.experiment} ({args.physics}), {args.lanes} lanes, {args.steps} steps, on "
               f"{out['env']['device_kind']}; load {out['env'].get('loadavg')}")
         print(f"{'variant':>16} {'unroll':>6} {'us/step':>9} {'median':>9} {'fusions':>7} {'whiles':>6} "
-              f"{'conds':>5} {'compile s':>9} same repeatable")
+              f"{'conds':>5} {'copies':>6} {'compile s':>9} same repeatable")
         for r in out["pairs"]:
             print(f"{r['variant']:>16} {r['unroll']:>6} {r['us_per_step']:>9.1f} {r['us_per_step_median']:>9.1f} "
-                  f"{r['fusions']:>7} {r['whiles']:>6} {r['conditionals']:>5} {r['compile_s']:>9.1f} {r['same_state']} {r.get('repeatable')}")
+                  f"{r['fusions']:>7} {r['whiles']:>6} {r['conditionals']:>5} {r['body_copies']:>6} {r['compile_s']:>9.1f} {r['same_state']} {r.get('repeatable')}")
         for prof in out["profiles"]:
             for pl in prof.get("planes", []):
                 print(f"profile {prof['variant']}:{prof['unroll']} {pl['plane']} / {pl['line']}: "
