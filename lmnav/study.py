@@ -94,6 +94,33 @@ def describe_difference(saved: dict, now: dict, limit: int = 6) -> str:
     return "; ".join(diffs[:limit]) + more
 
 
+def body_layout(batch, body, devices=None) -> dict:
+    """What else fixes a physics lane's last bits, beside the study identity: the body's geometry
+    (``--geometry``) and the device count its lanes are sharded over (an MJX lane's bits depend
+    on its batch width). Empty for the default (kinematic) body, whose lanes are bitwise the same
+    on any device count. Saved with every checkpoint and checked on resume (not part of the
+    fingerprint, so checkpoints written before it was saved still resume)."""
+    if body is None:
+        return {}
+    out = {"devices": int(runner.study_devices(int(batch.keys.shape[0]), devices, layout_independent=False))}
+    geom = getattr(body, "geom", None)
+    if geom is not None and dataclasses.is_dataclass(geom):
+        out["geometry"] = dataclasses.asdict(geom)
+    return out
+
+
+def check_layout(saved: Optional[dict], now: dict, d) -> None:
+    """Refuse a resume whose body layout differs from the checkpoint's (``body_layout``). A
+    checkpoint without one (written before lmnav saved it) is accepted as it is."""
+    from lmnav.io import checkpoint as ckpt
+
+    if saved is not None and _flatten(saved) != _flatten(now):
+        raise ckpt.CheckpointError(
+            f"--resume: the checkpoint in {d} was written with another physics layout "
+            f"({describe_difference(saved, now)}); resume with the same --geometry and --devices "
+            "(a physics lane's last bits depend on both)")
+
+
 # --------------------------------------------------------------------------------------------
 # Running with checkpoints
 # --------------------------------------------------------------------------------------------
@@ -186,7 +213,7 @@ def _older_hint(d: Path, step: int) -> str:
             "to resume from the previous one")
 
 
-def _resume_state(d: Path, batch, body, ident: dict, fp: str, chunk_steps: int):
+def _resume_state(d: Path, batch, body, ident: dict, fp: str, chunk_steps: int, layout: Optional[dict] = None):
     from lmnav.io import checkpoint as ckpt
 
     step = ckpt.latest_step(d) if d.is_dir() else None
@@ -210,6 +237,7 @@ def _resume_state(d: Path, batch, body, ident: dict, fp: str, chunk_steps: int):
             f"--resume: the checkpoint in {d} was written with --chunk-steps {user.get('chunk_steps')}, not "
             f"{chunk_steps}; resume with the same chunk size (the lane-compaction schedule, and with it the "
             "last bits of the results, depend on it)")
+    check_layout(user.get("layout"), layout or {}, d)
     vinit = loop.make_batch(batch.static, body)[0]
     target = jax.eval_shape(vinit, batch.keys, batch.params)
     try:
@@ -236,8 +264,9 @@ def run_with_checkpoints(cfg: Config, seeds=None, seed=0, physics=physics_regist
     Without ``resume`` the checkpoint directory must hold no checkpoint (refused: it would mix
     two runs). With ``resume`` the newest checkpoint is restored and the run continues; refused
     (:class:`~lmnav.io.checkpoint.CheckpointError`) when there is none, when it was written for a
-    different config / seeds / base seed / physics / conditions or chunk size, or when it is
-    truncated or corrupt. The per-lane results equal those of an uninterrupted run bit for bit
+    different config / seeds / base seed / physics / conditions or chunk size, for a physics
+    ``body`` with another geometry or device count (:func:`body_layout`), or when it is truncated
+    or corrupt. The per-lane results equal those of an uninterrupted run bit for bit
     (on the CPU also when it resumes on another device count). ``devices``: as in ``run_study``.
     """
     from lmnav.io import checkpoint as ckpt
@@ -250,13 +279,14 @@ def run_with_checkpoints(cfg: Config, seeds=None, seed=0, physics=physics_regist
     body = physics_registry.body_unless_default(batch.static, physics, body)
     ident = study_identity(cfg, seeds, seed, physics, batch.condition_names)
     fp = ckpt.config_fingerprint(ident)
+    layout = body_layout(batch, body, devices)
     state, start_chunk, offset, resumed_from, widths = None, 0, 0.0, None, []
     d = Path(checkpoint_dir) if checkpoint_dir is not None else None
     if d is not None:
         if d.exists() and not d.is_dir():
             raise ckpt.CheckpointError(f"--checkpoint-dir {d}: exists and is not a directory")
         if resume:
-            state, meta = _resume_state(d, batch, body, ident, fp, chunk_steps)
+            state, meta = _resume_state(d, batch, body, ident, fp, chunk_steps, layout)
             start_chunk = int(meta.get("chunk", meta["step"])) + 1
             offset = float(meta.get("elapsed_s") or 0.0)
             resumed_from = int(meta["step"])
@@ -289,7 +319,8 @@ def run_with_checkpoints(cfg: Config, seeds=None, seed=0, physics=physics_regist
             ckpt.save(d, counter["chunk"], full,
                       {"chunk": counter["chunk"], "experiment": cfg.name, "chunk_steps": int(chunk_steps),
                        "elapsed_s": summ["elapsed_s"], "finished": bool(done.all()), "lanes_done": int(done.sum()),
-                       "width": widths[-1], "widths": widths, "study": ident},
+                       "width": widths[-1], "widths": widths, "study": ident,
+                       **({"layout": layout} if layout else {})},
                       keep=keep, fingerprint=fp)
         counter["chunk"] += 1
         if done.all():
