@@ -33,7 +33,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from exp4_s1_pass import authors_rows  # noqa: E402
+from exp4_s1_pass import authors_rows, trial_runner  # noqa: E402
 
 FIELDS = ("lane", "trial", "test", "reached", *(f"d{w}{k}" for w in "CA" for k in range(5)), "ph1_steps", "ph1_learn", "ph1_gated", "ph1_ico_s1", "ph1_ico_s2",
           "ph1_e_gated_ico", "ph1_e_gated_free", "ph1_eps_free", "ph1_m")
@@ -43,7 +43,6 @@ PHASES = 5
 
 def cmd_run(args):
     import jax
-    import jax.numpy as jnp
 
     from lmnav import experiment, loop
     from lmnav.config import load_config
@@ -57,20 +56,7 @@ def cmd_run(args):
     step = loop.make_step(st, body)
     s1, s2 = (np.asarray(st.lm_xy[st.seq[k]]) for k in (0, 1))
 
-    @jax.jit
-    def to_trial(s, p, r):  # -> the state whose next step starts trial r
-        return jax.lax.while_loop(lambda s: ~(s.task.reset_pending & (s.task.epoch == r - 1)), lambda s: step(s, p)[0], s)
-
-    @jax.jit
-    def record(s, p):
-        def f(s, _):
-            pre = s.task
-            s2_, m = step(s, p)
-            return s2_, dict(sd=jnp.where(pre.reset_pending, 0, pre.sd), start=pre.reset_pending, pose=m["pose"],
-                             ico=m["ico"], e=m["u"] - m["a"], eps=m["eps"], m=m["m"], learn=m["learn"],
-                             gated=s2_.task.trial_gated)
-        return jax.lax.scan(f, s, None, length=MAX_STEPS)[1]
-
+    to_trial, record = trial_runner(step, MAX_STEPS, extra=("eps", "m"))
     first = jax.jit(lambda s, p: step(s, p)[0])  # the next trial's first step applies the batch update
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)

@@ -207,6 +207,34 @@ def print_tables(dirs):
         print(f"| {k} | " + " | ".join(c.get(k, "") for c in cols) + " |")
 
 
+def trial_runner(step, max_steps: int, extra=()):
+    """Two jitted helpers over one lane's ``step`` (the docs scripts of Exp. 4 share them):
+    ``to_trial(s, p, r)`` -> the state whose next step starts trial r; ``record(s, p)`` -> per step
+    of the next ``max_steps``: the subgoal (0 at a trial's first step), the trial start, pose, ICO
+    output, e = u - a, the learning flag, the trial's gated count, the ICO lock and the metrics named
+    in ``extra``."""
+    import jax
+    import jax.numpy as jnp
+
+    @jax.jit
+    def to_trial(s, p, r):
+        return jax.lax.while_loop(lambda s: ~(s.task.reset_pending & (s.task.epoch == r - 1)), lambda s: step(s, p)[0], s)
+
+    @jax.jit
+    def record(s, p):
+        def f(s, _):
+            pre = s.task
+            s2, m = step(s, p)
+            out = dict(sd=jnp.where(pre.reset_pending, 0, pre.sd), start=pre.reset_pending, pose=m["pose"],
+                       ico=m["ico"], e=m["u"] - m["a"], learn=m["learn"], gated=s2.task.trial_gated,
+                       locked=s2.agent.ico.locked)
+            out.update({k: m[k] for k in extra})
+            return s2, out
+        return jax.lax.scan(f, s, None, length=max_steps)[1]
+
+    return to_trial, record
+
+
 def git_show(gitdir: Path, path: str) -> str:
     """A file of the mirror's HEAD, as text (read from the bare git directory; nothing is downloaded)."""
     return subprocess.run(["git", "--git-dir", str(gitdir), "show", f"HEAD:{path}"],

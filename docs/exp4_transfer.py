@@ -42,7 +42,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from exp4_s1_pass import authors_rows, git_show  # noqa: E402
+from exp4_s1_pass import authors_rows, git_show, trial_runner  # noqa: E402
 
 FIELDS = ("lane", "trial", "variant", "steps", "reached", "ph0_steps", "ph0_learn", "ph0_gated", "ph0_ico_steps",
           "ph0_e_ico_sum", "ph0_abs_e_mean", "min_s1", "d_switch", "locked", "dC0", "dC0_authors", "corr_C0", "dC1",
@@ -87,20 +87,7 @@ def cmd_run(args):
     sg = np.arange(st.grid.size) % st.grid.shape[-1]  # subgoal centre of each unit (the last input)
     s1 = np.asarray(st.lm_xy[st.seq[0]])
 
-    @jax.jit
-    def to_trial(s, p, r):  # -> the state whose next step starts trial r
-        return jax.lax.while_loop(lambda s: ~(s.task.reset_pending & (s.task.epoch == r - 1)), lambda s: step(s, p)[0], s)
-
-    @jax.jit
-    def record(s, p):
-        def f(s, _):
-            pre = s.task
-            s2, m = step(s, p)
-            return s2, dict(sd=jnp.where(pre.reset_pending, 0, pre.sd), start=pre.reset_pending, pose=m["pose"],
-                            ico=m["ico"], e=m["u"] - m["a"], learn=m["learn"], gated=s2.task.trial_gated,
-                            locked=s2.agent.ico.locked)
-        return jax.lax.scan(f, s, None, length=MAX_STEPS)[1]
-
+    to_trial, record = trial_runner(step, MAX_STEPS)
     first = jax.jit(lambda s, p: step(s, p)[0])
 
     @jax.jit
