@@ -73,15 +73,16 @@ def _compile(lowered, name: str, profiling: bool = False):
     return lowered.compile(compiler_options=opts) if opts else lowered.compile()
 
 
-def _lower_block(static, body, unroll: int, s0, params, k):
-    """The chunk lowered with the scatter-free window update (variant ``block``)."""
+def _lower_chunk(static, body, unroll: int, s0, params, k, scatter_free: bool = False):
+    """The batched chunk lowered at ``unroll``; ``scatter_free``: with the scatter-free window
+    update (variant ``block``)."""
     import jax
 
     from lmnav import loop
     from lmnav.learner import agent as agent_mod
 
     old = agent_mod.SCATTER_WINDOW
-    agent_mod.SCATTER_WINDOW = False
+    agent_mod.SCATTER_WINDOW = old and not scatter_free
     try:
         return jax.jit(loop.make_batch(static, body, unroll=unroll)[1]).lower(s0, params, k)
     finally:
@@ -210,14 +211,13 @@ def main(argv=None) -> int:
         k = jnp.asarray(args.steps, jnp.int32)
         pairs, s0, out_err = {}, None, []
         for u in unrolls:
-            vinit, chunk, _ = loop.make_batch(static, body, unroll=u)
             if s0 is None:
-                s0 = jax.block_until_ready(jax.jit(vinit)(keys, params))
+                s0 = jax.block_until_ready(jax.jit(loop.make_batch(static, body)[0])(keys, params))
             t = time.perf_counter()
-            lowered = jax.jit(chunk).lower(s0, params, k)
+            lowered = _lower_chunk(static, body, u, s0, params, k)
             lower_s = time.perf_counter() - t
             for v in names:
-                lowered_v = _lower_block(static, body, u, s0, params, k) if v == "block" else lowered
+                lowered_v = _lower_chunk(static, body, u, s0, params, k, scatter_free=True) if v == "block" else lowered
                 t = time.perf_counter()
                 try:
                     c = _compile(lowered_v, v)
@@ -265,10 +265,7 @@ def main(argv=None) -> int:
             v, _, u = spec.partition(":")
             u = int(u or unrolls[0])
             kp = jnp.asarray(args.profile_steps, jnp.int32)
-            if v == "block":  # the scatter-free step, as timed above
-                lowered_p = _lower_block(static, body, u, s0, params, kp)
-            else:
-                lowered_p = jax.jit(loop.make_batch(static, body, unroll=u)[1]).lower(s0, params, kp)
+            lowered_p = _lower_chunk(static, body, u, s0, params, kp, scatter_free=v == "block")  # as timed above
             c = _compile(lowered_p, v, profiling=True)
             jax.block_until_ready(c(s0, params, kp))
             outdir = os.path.join("/tmp", f"trace_{v}_u{u}_{os.getpid()}")

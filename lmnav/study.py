@@ -9,9 +9,10 @@ Used by ``python -m experiments.stats``; importable for notebooks::
 Checkpoints (``checkpoint_dir``): the whole batched loop state is saved after every chunk with
 orbax (``lmnav.io.checkpoint``: per-leaf sha256, no pickle), the newest ``keep`` are kept. Each
 carries the study identity (config, seeds, base seed, physics, conditions) as a fingerprint, the
-chunk size and, for a physics body, its geometry and device count (``body_layout``). ``resume=True`` restores the newest one and continues; the per-lane results are
-then bitwise those of an uninterrupted run with the same chunk size: ``run_study`` picks the
-batch width of each chunk (lane compaction) from the state at the chunk boundary only, and the
+chunk size and, for a physics body, its geometry and device count (``body_layout``).
+``resume=True`` restores the newest one and continues; the per-lane results are then bitwise
+those of an uninterrupted run with the same chunk size: ``run_study`` picks the batch width of
+each chunk (lane compaction) from the state at the chunk boundary only, and the
 saved state is that state, bit for bit. On the CPU a lane's arithmetic does not depend on the
 batch width (>= 2) it runs in (``lmnav._xla_cpu``); on other devices that is not guaranteed, so
 the chunk size (hence the width schedule) of a resumed run must match.
