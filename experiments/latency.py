@@ -43,12 +43,15 @@ VARIANTS = {
     "det_excl": {"xla_gpu_exclude_nondeterministic_ops": True},
     "cpu_plain": None,  # CPU: a plain compile (no lmnav._xla_cpu options)
     "block": {},  # default options, the step traced scatter-free (lmnav.learner.agent.SCATTER_WINDOW = False)
+    "pallas": {},  # default options, the step traced with the Pallas window kernels (agent.PALLAS = True)
+    "pallas_cb": {"xla_gpu_enable_command_buffer": CB_WHILE, "xla_gpu_graph_min_graph_size": 1},  # pallas + cb_while_min1
     # CPU: lmnav._xla_cpu's options plus one more (thunk scheduling / threading levers)
     "cpu_eigen1": {"xla_cpu_multi_thread_eigen": False},
     "cpu_noconc": {"xla_cpu_enable_concurrency_optimized_scheduler": False},
     "cpu_nounroll": {"xla_cpu_disable_loop_unrolling": True},
     "cpu_smallwhile": {"xla_cpu_small_while_loop_byte_threshold": 1 << 20},
 }
+STEP_VARIANTS = ("block", "pallas", "pallas_cb")  # variants that change the traced step, not the compile options
 CPU_ONLY = ("cpu_eigen1", "cpu_noconc", "cpu_nounroll", "cpu_smallwhile")
 
 
@@ -62,7 +65,7 @@ def _compile(lowered, name: str, profiling: bool = False):
             return lowered.compile()
         if name in CPU_ONLY:
             return lowered.compile(compiler_options={**_xla_cpu.CPU_COMPILE_OPTIONS, **VARIANTS[name]})
-        if name not in ("default", "block"):
+        if name not in ("default", "block", "pallas"):
             raise SystemExit(f"variant {name}: GPU only")
         return _xla_cpu.compile(lowered)
     if name in CPU_ONLY:
@@ -73,20 +76,22 @@ def _compile(lowered, name: str, profiling: bool = False):
     return lowered.compile(compiler_options=opts) if opts else lowered.compile()
 
 
-def _lower_chunk(static, body, unroll: int, s0, params, k, scatter_free: bool = False):
-    """The batched chunk lowered at ``unroll``; ``scatter_free``: with the scatter-free window
-    update (variant ``block``)."""
+def _lower_chunk(static, body, unroll: int, s0, params, k, variant: str = "default"):
+    """The batched chunk lowered at ``unroll``, the step traced as ``variant`` asks: ``block``
+    with the scatter-free window update, ``pallas`` with the Pallas window kernels
+    (:data:`STEP_VARIANTS`); any other variant is the default step."""
     import jax
 
     from lmnav import loop
     from lmnav.learner import agent as agent_mod
 
-    old = agent_mod.SCATTER_WINDOW
-    agent_mod.SCATTER_WINDOW = old and not scatter_free
+    old = agent_mod.SCATTER_WINDOW, agent_mod.PALLAS
+    agent_mod.SCATTER_WINDOW = old[0] and variant != "block"
+    agent_mod.PALLAS = old[1] or variant.startswith("pallas")
     try:
         return jax.jit(loop.make_batch(static, body, unroll=unroll)[1]).lower(s0, params, k)
     finally:
-        agent_mod.SCATTER_WINDOW = old
+        agent_mod.SCATTER_WINDOW, agent_mod.PALLAS = old
 
 
 def _fusions(compiled) -> dict:
@@ -217,7 +222,7 @@ def main(argv=None) -> int:
             lowered = _lower_chunk(static, body, u, s0, params, k)
             lower_s = time.perf_counter() - t
             for v in names:
-                lowered_v = _lower_chunk(static, body, u, s0, params, k, scatter_free=True) if v == "block" else lowered
+                lowered_v = _lower_chunk(static, body, u, s0, params, k, v) if v in STEP_VARIANTS else lowered
                 t = time.perf_counter()
                 try:
                     c = _compile(lowered_v, v)
@@ -265,7 +270,7 @@ def main(argv=None) -> int:
             v, _, u = spec.partition(":")
             u = int(u or unrolls[0])
             kp = jnp.asarray(args.profile_steps, jnp.int32)
-            lowered_p = _lower_chunk(static, body, u, s0, params, kp, scatter_free=v == "block")  # as timed above
+            lowered_p = _lower_chunk(static, body, u, s0, params, kp, v)  # as timed above
             c = _compile(lowered_p, v, profiling=True)
             jax.block_until_ready(c(s0, params, kp))
             outdir = os.path.join("/tmp", f"trace_{v}_u{u}_{os.getpid()}")

@@ -28,7 +28,7 @@ import numpy as np
 from flax import struct
 
 from lmnav import rbf, traced
-from lmnav.learner import actor, critic, exploration, ico as ico_mod, policy
+from lmnav.learner import actor, critic, exploration, ico as ico_mod, policy, window_kernel
 
 F32 = jnp.float32
 I32 = jnp.int32
@@ -39,6 +39,11 @@ I32 = jnp.int32
 # the CPU statistics would change in the last bits; read when a step is traced (LMNAV_WINDOW_BLOCK=1,
 # experiments.latency's "block" variant). Measured in docs/benchmarks_latency.md.
 SCATTER_WINDOW = os.environ.get("LMNAV_WINDOW_BLOCK", "") not in ("1", "true", "yes")
+
+# False (default): the window's features, readout and increment add are XLA ops. True
+# (LMNAV_PALLAS=1): two Pallas kernels per step (lmnav.learner.window_kernel), for a GPU; read when
+# an Agent is built (experiments.latency's "pallas" variant). Measured in docs/benchmarks_latency.md.
+PALLAS = window_kernel.enabled()
 
 
 def tree_where(c, a, b):
@@ -135,6 +140,7 @@ class Agent:
         self.windowed = windowed(static)
         self.plain_sgd = all(o[0] == "sgd" for o in (static.critic_opt, static.actor_opt))
         self.phases = jnp.arange(static.n_phases)  # (a select at phase ph: no scatter in the step)
+        self.pallas = self.windowed and PALLAS
 
     def init(self, key, params) -> AgentState:
         st, p = self.static, params
@@ -229,8 +235,11 @@ class Agent:
             sign=st.bearing_sign, lock_release=st.ico_lock_release, old_input=st.ico_old_input,
             learn_in_test=st.ico_learn_in_test, rule=st.ico_rule, gate=st.ico_learn_gate)
         # 7. network, exploration, bind ---------------------------------------------------------
-        idx, phi = self.features(x, ag.centre0)
-        out = self.readout(ag.w, idx, phi)
+        if self.pallas:
+            idx, phi, out = window_kernel.features_readout(st.grid, x, ag.w, ag.centre0 if st.centre_quirk else None)
+        else:
+            idx, phi = self.features(x, ag.centre0)
+            out = self.readout(ag.w, idx, phi)
         v_t = out[0]
         a_t = jnp.clip(out[1], -p.learning.actor_clip, p.learning.actor_clip)
         eps, phi_expl, vmx, vmn, m = exploration.step(
@@ -255,11 +264,16 @@ class Agent:
         inc_a, gated = actor.increment(delta_p, ag.e_prev, ag.phi_prev, learn)
         w, opt_c, opt_a, pend, diverged = ag.w, ag.opt_c, ag.opt_a, ag.pend, sc.diverged
         idx_prev = ag.idx_prev if self.windowed else None
+        # the per-sample factors of phi_prev in inc_c, inc_a (the Pallas window add takes these)
+        coef = jnp.stack([jnp.where(learn, delta, 0.0), jnp.where(gated, ag.e_prev, 0.0)])
         if st.online and self.plain_sgd and idx_prev is not None:
             # plain SGD: w + lr * inc at the window's units only (the same arithmetic as the
             # optax sgd transformation applied to the dense increment, without touching all N)
             lr = jnp.stack([p.learning.critic_lr, p.learning.actor_lr])[:, None]
-            w = self.accumulate(w, idx_prev, masked(lr * jnp.stack([inc_c, inc_a])))
+            if self.pallas:
+                w = window_kernel.window_add(w, idx_prev, ag.phi_prev, coef, lr[:, 0], gate)
+            else:
+                w = self.accumulate(w, idx_prev, masked(lr * jnp.stack([inc_c, inc_a])))
             diverged = diverged | ~(jnp.all(jnp.isfinite(v_t)) & jnp.isfinite(a_t))
         elif st.online:
             inc = self.accumulate(jnp.zeros_like(pend), idx_prev, jnp.stack([inc_c, inc_a]))
@@ -277,6 +291,8 @@ class Agent:
             inc_s = jnp.stack([p.learning.critic_lr * critic.increment(delta_s, ag.phi_prev, learn),
                                p.learning.actor_lr * jnp.where(gated, e_s, 0.0) * ag.phi_prev])
             pend = self.accumulate(pend, idx_prev, masked(inc_s))
+        elif self.pallas:
+            pend = window_kernel.window_add(pend, idx_prev, ag.phi_prev, coef, None, gate)
         else:
             pend = self.accumulate(pend, idx_prev, masked(jnp.stack([inc_c, inc_a])))
         # 10. store for the next step -----------------------------------------------------------
