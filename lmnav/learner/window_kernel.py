@@ -124,23 +124,28 @@ def _features_kernel(grid, quirk, x_ref, c0_ref, w_ref, idx_ref, phi_ref, out_re
         phi = jnp.where(pos, a * inv, a)
         return jnp.where(phi < thr, F32(0.0), phi) if grid.threshold > 0 else phi
 
-    acc_v = acc_a = None
-    for slot, combo in enumerate(np.ndindex(*blk)):
+    # every load first, every store last: the kernel's pointers may alias, so a load after a
+    # store would wait for it (measured on an H100: 6.2 us a call with the two interleaved)
+    combos = list(np.ndindex(*blk))
+    ixs = [_chain([(k0s[d] + combo[d]) * strides[d] for d in range(dims)]).astype(I32) for combo in combos]
+    zero = jnp.asarray(0, I32)
+    wv = [w_ref[0, ix] for ix in ixs] + [w_ref[0, zero]]
+    wa = [w_ref[1, ix] for ix in ixs] + [w_ref[1, zero]]
+    phis = []
+    for combo, ix in zip(combos, ixs):
         a = _prod([vals[d][combo[d]] for d in range(dims)])
-        ix = _chain([(k0s[d] + combo[d]) * strides[d] for d in range(dims)]).astype(I32)
-        a = jnp.where(ix == 0, F32(0.0), a)
-        phi = norm(a)
+        phis.append(norm(jnp.where(ix == 0, F32(0.0), a)))
+    phis.append(norm(a0_new))
+    ixs.append(zero)
+    acc_v, acc_a = wv[0] * phis[0], wa[0] * phis[0]
+    for slot in range(1, len(phis)):
+        acc_v = acc_v + wv[slot] * phis[slot]
+        acc_a = acc_a + wa[slot] * phis[slot]
+    for slot, (ix, phi) in enumerate(zip(ixs, phis)):
         idx_ref[slot] = ix
         phi_ref[slot] = phi
-        pv, pa = w_ref[0, ix] * phi, w_ref[1, ix] * phi
-        acc_v = pv if acc_v is None else acc_v + pv
-        acc_a = pa if acc_a is None else acc_a + pa
-    last = int(np.prod(blk))
-    phi0 = norm(a0_new)
-    idx_ref[last] = jnp.asarray(0, I32)
-    phi_ref[last] = phi0
-    out_ref[0] = acc_v + w_ref[0, 0] * phi0
-    out_ref[1] = acc_a + w_ref[1, 0] * phi0
+    out_ref[0] = acc_v
+    out_ref[1] = acc_a
 
 
 def features_readout(grid, x, w, centre0=None):
@@ -168,21 +173,23 @@ def _add_kernel(nb, scaled, gated, t_ref, idx_ref, phi_ref, c_ref, s_ref, g_ref,
     ss = [s_ref[r] for r in range(rows)] if scaled else None
     on = g_ref[0] != 0 if gated else None
     # window slots whose unit is 0 carry phi 0 and would write unit 0 twice: they are skipped
-    # (unit 0 gets its increment from the last slot), the values a scatter-add would give
-    for slot in range(nb + 1):
-        ix = idx_ref[slot]
-        phi = phi_ref[slot]
-        for r in range(rows):
+    # (unit 0 gets its increment from the last slot), the values a scatter-add would give. The
+    # other units are distinct, so every load can come before every store (see above).
+    slots = range(nb + 1)
+    ixs = [idx_ref[k] for k in slots]
+    phis = [phi_ref[k] for k in slots]
+    olds = [[o_ref[r, ix] for ix in ixs] for r in range(rows)]
+    for r in range(rows):
+        for k, ix, phi, old in zip(slots, ixs, phis, olds[r]):
             inc = cs[r] * phi
             if scaled:
                 inc = ss[r] * inc
             if gated:
                 inc = jnp.where(on, inc, F32(-0.0))
-            new = o_ref[r, ix] + inc
-            if slot < nb:
-                plt.store(o_ref.at[jnp.asarray(r, I32), ix], new, mask=ix != 0)
+            if k < nb:
+                plt.store(o_ref.at[jnp.asarray(r, I32), ix], old + inc, mask=ix != 0)
             else:
-                o_ref[r, ix] = new
+                o_ref[r, ix] = old + inc
 
 
 def window_add(target, idx, phi, coef, scale=None, gate=None):
