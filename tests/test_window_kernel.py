@@ -1,8 +1,8 @@
 """The Pallas window kernels (lmnav.learner.window_kernel) against the XLA ops they replace.
 
 On the CPU the kernels run in Pallas's interpreter (XLA ops again, but in scalar form, which XLA:CPU
-rounds differently in the last bit); the unit indices and the window add must be exact, the
-features and the readout within a few ulp. The GPU comparison is bit for bit, by
+rounds differently in the last bit); the unit indices must be exact, the window add within 1 ulp,
+the features and the readout within a few ulp. The GPU comparison is bit for bit, by
 ``experiments.latency``'s ``pallas`` variant (docs/benchmarks_latency.md).
 """
 
@@ -65,12 +65,13 @@ def test_window_add_is_the_scatter_add():
     for scale in (lr, None):
         got = jax.jit(jax.vmap(lambda t, i, p, c, g: wk.window_add(t, i, p, c, scale, g)))(target, ix, phi, coef, gate)
         want = jax.vmap(lambda t, i, p, c, g: scatter(t, i, p, c, g, scale))(target, ix, phi, coef, gate)
-        np.testing.assert_array_equal(got, want)
+        np.testing.assert_allclose(got, want, rtol=2.5e-7, atol=3e-7)  # ~1 ulp of the operands (XLA:CPU rounds the fused add differently)
+        assert int((got != want).sum()) <= got.size // 100
         np.testing.assert_array_equal(got[2], target[2])  # gated off: bitwise unchanged
         assert not np.array_equal(got[0], target[0])
         # unit 0 (inside lane 0's window and its last slot) got exactly one increment
         inc0 = coef[0] * phi[0, -1] * (lr if scale is not None else 1.0)
-        np.testing.assert_array_equal(got[0, :, 0], target[0, :, 0] + inc0)
+        np.testing.assert_allclose(got[0, :, 0], target[0, :, 0] + inc0, rtol=2.5e-7, atol=0)
 
 
 def test_enabled_reads_the_environment(monkeypatch):

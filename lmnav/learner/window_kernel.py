@@ -11,9 +11,10 @@ two kernels per step, each one program per lane (``vmap`` adds the lane axis as 
 * :func:`window_add` = ``Agent.accumulate`` for one sample: target (2, N) += masked(scale ·
   (c ⊗ phi)) at idx, in place (the target's buffer is aliased to the output).
 
-Both are written as scalar code (one value per window entry, a chain of adds), so every sum has
-the order of :func:`lmnav.rbf.ordered_sum` (the GPU graph's) and no vector needs a power-of-two
-size (the Triton lowering's rule). Whether the bits equal the XLA graph's depends on the GPU
+The window's W entries are vectors in power-of-two pieces (Triton's rule; 82 = 64 + 16 + 2 for
+Exp. 2), so the readout's sum is a tree within a piece, not the chain of
+:func:`lmnav.rbf.ordered_sum`: the kernels are not bitwise the XLA graph. (A first, scalar version
+kept the chain but took 16.1 + 6.2 us a step on an H100.) Whether the bits equal the XLA graph's depends on the GPU
 compilers (FMA contraction, ``exp``); ``experiments.latency``'s ``pallas`` variant compares the
 final state bit for bit. Off by default; ``LMNAV_PALLAS=1`` (read when a step is traced, GPU
 only: on the CPU the kernels run in Pallas's interpreter, which is for tests).
@@ -47,16 +48,20 @@ def _interpret() -> bool:
 
 
 def _recip(v):
-    """1 / v, IEEE-rounded (XLA's divide; Triton's ``/`` on f32 is the approximate div.full)."""
-    if _interpret():
-        return F32(1.0) / v
-    # rcp.rn.f32: the correctly rounded reciprocal, i.e. div.rn.f32 of 1 by v
-    # (on a 1-element vector, summed back to a scalar: the asm op returns a tensor, not the
-    # kernel's scalar type)
-    v1 = jnp.broadcast_to(v, (1,))
-    r = plt.elementwise_inline_asm("rcp.rn.f32 $0, $1;", args=[v1], constraints="=r,r", pack=1,
-                                   result_shape_dtypes=[jax.ShapeDtypeStruct((1,), F32)])[0]
-    return jnp.sum(r)
+    """1 / v as XLA:GPU computes it: Triton's f32 division (div.full). The correctly rounded
+    reciprocal (rcp.rn.f32, tried first) differed from XLA's in 5 of 60 values by 1 ulp (H100)."""
+    return F32(1.0) / v
+
+
+def _pieces(n: int):
+    """(offset, size) pieces of power-of-two sizes covering 0..n-1 (Triton's vectors), largest first."""
+    out, off = [], 0
+    for bit in reversed(range(n.bit_length())):
+        size = 1 << bit
+        if n & size:
+            out.append((off, size))
+            off += size
+    return out
 
 
 def _chain(vals):
@@ -124,26 +129,31 @@ def _features_kernel(grid, quirk, x_ref, c0_ref, w_ref, idx_ref, phi_ref, out_re
         phi = jnp.where(pos, a * inv, a)
         return jnp.where(phi < thr, F32(0.0), phi) if grid.threshold > 0 else phi
 
-    # every load first, every store last: the kernel's pointers may alias, so a load after a
-    # store would wait for it (measured on an H100: 6.2 us a call with the two interleaved)
-    combos = list(np.ndindex(*blk))
-    ixs = [_chain([(k0s[d] + combo[d]) * strides[d] for d in range(dims)]).astype(I32) for combo in combos]
-    zero = jnp.asarray(0, I32)
-    wv = [w_ref[0, ix] for ix in ixs] + [w_ref[0, zero]]
-    wa = [w_ref[1, ix] for ix in ixs] + [w_ref[1, zero]]
-    phis = []
-    for combo, ix in zip(combos, ixs):
-        a = _prod([vals[d][combo[d]] for d in range(dims)])
-        phis.append(norm(jnp.where(ix == 0, F32(0.0), a)))
-    phis.append(norm(a0_new))
-    ixs.append(zero)
-    acc_v, acc_a = wv[0] * phis[0], wa[0] * phis[0]
-    for slot in range(1, len(phis)):
-        acc_v = acc_v + wv[slot] * phis[slot]
-        acc_a = acc_a + wa[slot] * phis[slot]
-    for slot, (ix, phi) in enumerate(zip(ixs, phis)):
-        idx_ref[slot] = ix
-        phi_ref[slot] = phi
+    # the window as vectors of power-of-two pieces (slot i: digits of i in base 3 per dimension;
+    # the last slot is unit 0): features, the weights' gather, the readout
+    nb = int(np.prod(blk))
+    bstr = [int(np.prod(blk[d + 1:])) for d in range(dims)]
+    acc_v = acc_a = None
+    for off, size in _pieces(nb + 1):
+        slot = off + jax.lax.iota(I32, size)
+        a, ix = None, None
+        for d in range(dims):
+            digit = (slot // bstr[d]) % blk[d]
+            v = vals[d][0]
+            for j in range(1, blk[d]):
+                v = jnp.where(digit == j, vals[d][j], v)
+            a = v if a is None else a * v
+            t = (k0s[d] + digit) * strides[d]
+            ix = t if ix is None else ix + t
+        last = slot == nb
+        a = jnp.where(last, a0_new, jnp.where(ix == 0, F32(0.0), a))
+        ix = jnp.where(last, 0, ix).astype(I32)
+        phi = norm(a)
+        pv, pa = jnp.sum(w_ref[0, ix] * phi), jnp.sum(w_ref[1, ix] * phi)
+        acc_v = pv if acc_v is None else acc_v + pv
+        acc_a = pa if acc_a is None else acc_a + pa
+        idx_ref[pl.ds(off, size)] = ix
+        phi_ref[pl.ds(off, size)] = phi
     out_ref[0] = acc_v
     out_ref[1] = acc_a
 
@@ -172,24 +182,23 @@ def _add_kernel(nb, scaled, gated, t_ref, idx_ref, phi_ref, c_ref, s_ref, g_ref,
     cs = [c_ref[r] for r in range(rows)]
     ss = [s_ref[r] for r in range(rows)] if scaled else None
     on = g_ref[0] != 0 if gated else None
-    # window slots whose unit is 0 carry phi 0 and would write unit 0 twice: they are skipped
-    # (unit 0 gets its increment from the last slot), the values a scatter-add would give. The
-    # other units are distinct, so every load can come before every store (see above).
-    slots = range(nb + 1)
-    ixs = [idx_ref[k] for k in slots]
-    phis = [phi_ref[k] for k in slots]
-    olds = [[o_ref[r, ix] for ix in ixs] for r in range(rows)]
-    for r in range(rows):
-        for k, ix, phi, old in zip(slots, ixs, phis, olds[r]):
+    # window slots whose unit is 0 carry phi 0 and would write unit 0 twice: they are masked
+    # (unit 0 gets its increment from the last slot), the values a scatter-add gives; the other
+    # units are distinct, so each piece is one gather, add and scatter per row
+    for off, size in _pieces(nb + 1):
+        slot = off + jax.lax.iota(I32, size)
+        ix = idx_ref[pl.ds(off, size)]
+        phi = phi_ref[pl.ds(off, size)]
+        keep = (ix != 0) | (slot == nb)
+        for r in range(rows):
+            row = jnp.asarray(r, I32)
             inc = cs[r] * phi
             if scaled:
                 inc = ss[r] * inc
             if gated:
                 inc = jnp.where(on, inc, F32(-0.0))
-            if k < nb:
-                plt.store(o_ref.at[jnp.asarray(r, I32), ix], old + inc, mask=ix != 0)
-            else:
-                o_ref[r, ix] = old + inc
+            new = o_ref[row, ix] + inc
+            plt.store(o_ref.at[row, ix], new, mask=keep)
 
 
 def window_add(target, idx, phi, coef, scale=None, gate=None):
