@@ -282,6 +282,9 @@ def env_info() -> dict:
     env = dict(device=str(d), device_kind=getattr(d, "device_kind", d.platform), platform=d.platform,
                device_count=jax.device_count(), cpu_model=_cpu_model(), cpu_count=os.cpu_count(),
                jax=jax.__version__, numpy=np.__version__, python=platform.python_version())
+    from lmnav.learner import window_kernel
+
+    env["pallas_window"] = window_kernel.enabled()  # the agent's default (experiments.latency sets its own)
     try:
         env["loadavg"] = list(os.getloadavg())
     except OSError:

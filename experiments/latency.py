@@ -87,7 +87,7 @@ def _lower_chunk(static, body, unroll: int, s0, params, k, variant: str = "defau
 
     old = agent_mod.SCATTER_WINDOW, agent_mod.PALLAS
     agent_mod.SCATTER_WINDOW = old[0] and variant != "block"
-    agent_mod.PALLAS = old[1] or variant.startswith("pallas")
+    agent_mod.PALLAS = variant.startswith("pallas")  # the other variants: the XLA window, on every backend
     try:
         return jax.jit(loop.make_batch(static, body, unroll=unroll)[1]).lower(s0, params, k)
     finally:

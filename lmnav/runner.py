@@ -60,8 +60,12 @@ def describe_devices(devs) -> str:
     d = devs[0]
     kind = getattr(d, "device_kind", d.platform)
     hosts = len({getattr(x, "process_index", 0) for x in devs})
+    from lmnav.learner import window_kernel
+
+    # a GPU run's numbers depend on whether the window is Pallas kernels (their readout sums in
+    # another order), so the label that goes into every result file says so
     return f"{d.platform}:{kind}" + (f" x{len(devs)}" if len(devs) > 1 else "") + (
-        f" on {hosts} hosts" if hosts > 1 else "")
+        f" on {hosts} hosts" if hosts > 1 else "") + (" +pallas-window" if window_kernel.enabled() else "")
 
 
 # --------------------------------------------------------------------------------------------

@@ -80,7 +80,7 @@ def test_enabled_reads_the_environment(monkeypatch):
     monkeypatch.setenv("LMNAV_PALLAS", "0")
     assert not wk.enabled()
     monkeypatch.delenv("LMNAV_PALLAS")
-    assert not wk.enabled()
+    assert wk.enabled() == (jax.default_backend() == "gpu")
 
 
 def test_the_agent_step_with_the_kernels(monkeypatch):
@@ -101,6 +101,7 @@ def test_the_agent_step_with_the_kernels(monkeypatch):
         w0 = 0.1 * jax.random.normal(jax.random.PRNGKey(3), s0.agent.w.shape)
         s0 = s0.replace(agent=s0.agent.replace(w=w0))
         k = jnp.asarray(600, jnp.int32)
+        monkeypatch.setattr(agent_mod, "PALLAS", False)
         ref = jax.jit(chunk)(s0, params, k)
         monkeypatch.setattr(agent_mod, "PALLAS", True)
         init_p, chunk_p = loop.make_batch(static, body)[:2]

@@ -40,10 +40,11 @@ I32 = jnp.int32
 # experiments.latency's "block" variant). Measured in docs/benchmarks_latency.md.
 SCATTER_WINDOW = os.environ.get("LMNAV_WINDOW_BLOCK", "") not in ("1", "true", "yes")
 
-# False (default): the window's features, readout and increment add are XLA ops. True
-# (LMNAV_PALLAS=1): two Pallas kernels per step (lmnav.learner.window_kernel), for a GPU; read when
-# an Agent is built (experiments.latency's "pallas" variant). Measured in docs/benchmarks_latency.md.
-PALLAS = window_kernel.enabled()
+# None (default): window_kernel.enabled() decides when an Agent is built (on a GPU the window's
+# features, readout and increment add are two Pallas kernels, lmnav.learner.window_kernel; on the
+# CPU XLA ops; LMNAV_PALLAS=0/1 overrides). True / False force it (experiments.latency's variants).
+# Measured in docs/benchmarks_latency.md.
+PALLAS: bool | None = None
 
 
 def tree_where(c, a, b):
@@ -140,7 +141,7 @@ class Agent:
         self.windowed = windowed(static)
         self.plain_sgd = all(o[0] == "sgd" for o in (static.critic_opt, static.actor_opt))
         self.phases = jnp.arange(static.n_phases)  # (a select at phase ph: no scatter in the step)
-        self.pallas = self.windowed and PALLAS
+        self.pallas = self.windowed and (window_kernel.enabled() if PALLAS is None else PALLAS)
 
     def init(self, key, params) -> AgentState:
         st, p = self.static, params

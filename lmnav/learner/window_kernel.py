@@ -16,8 +16,8 @@ Exp. 2), so the readout's sum is a tree within a piece, not the chain of
 :func:`lmnav.rbf.ordered_sum`: the kernels are not bitwise the XLA graph. (A first, scalar version
 kept the chain but took 16.1 + 6.2 us a step on an H100.) Whether the bits equal the XLA graph's depends on the GPU
 compilers (FMA contraction, ``exp``); ``experiments.latency``'s ``pallas`` variant compares the
-final state bit for bit. Off by default; ``LMNAV_PALLAS=1`` (read when a step is traced, GPU
-only: on the CPU the kernels run in Pallas's interpreter, which is for tests).
+final state bit for bit. On by default on a GPU, off on the CPU (:func:`enabled`; on the CPU the
+kernels would run in Pallas's interpreter, which is for tests).
 """
 
 from __future__ import annotations
@@ -39,8 +39,14 @@ _PARAMS = plt.CompilerParams(num_warps=1, num_stages=1)
 
 
 def enabled() -> bool:
-    """``LMNAV_PALLAS=1``: the agent's windowed step uses these kernels (read at trace time)."""
-    return os.environ.get("LMNAV_PALLAS", "").strip().lower() in ("1", "true", "yes", "on")
+    """Whether the agent's windowed step uses these kernels: ``LMNAV_PALLAS=1`` on, ``=0`` off;
+    unset, on where JAX's default backend is a GPU (decided when an ``Agent`` is built)."""
+    env = os.environ.get("LMNAV_PALLAS", "").strip().lower()
+    if env in ("1", "true", "yes", "on"):
+        return True
+    if env in ("0", "false", "no", "off"):
+        return False
+    return jax.default_backend() == "gpu"
 
 
 def _interpret() -> bool:
