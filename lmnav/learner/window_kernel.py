@@ -1,10 +1,11 @@
 """The learner's hot part as two Pallas kernels: the RBF window and readout, and the window add.
 
 A kinematic control step at a small batch is ~50 tiny XLA kernels on a GPU, each ≈ 1–1.8 µs
-(docs/benchmarks_latency.md); the RBF part of it (per-dimension Gaussians, their sums and arg-max,
+(docs/benchmarks_latency.md). The RBF part of it (per-dimension Gaussians, their sums and arg-max,
 the window's slices and outer products, the normalisation, the gather of the weights, the
-readout's sum, the scatter-add of the increments) is split by XLA into several of them. Here it is
-two kernels per step, each one program per lane (``vmap`` adds the lane axis as the kernel's grid):
+readout's sum, the scatter-add of the increments) is here two kernels per step, each one program
+(one warp) per lane (``vmap`` adds the lane axis as the kernel's grid, so a lane's program does
+not depend on its batch):
 
 * :func:`features_readout` = :func:`lmnav.rbf.window_features` + ``Agent.readout``:
   x, centre0, w (2, N) -> idx (W,), phi (W,), (V, a);
@@ -12,12 +13,12 @@ two kernels per step, each one program per lane (``vmap`` adds the lane axis as 
   (c ⊗ phi)) at idx, in place (the target's buffer is aliased to the output).
 
 The window's W entries are vectors in power-of-two pieces (Triton's rule; 82 = 64 + 16 + 2 for
-Exp. 2), so the readout's sum is a tree within a piece, not the chain of
-:func:`lmnav.rbf.ordered_sum`: the kernels are not bitwise the XLA graph. (A first, scalar version
-kept the chain but took 16.1 + 6.2 us a step on an H100.) Whether the bits equal the XLA graph's depends on the GPU
-compilers (FMA contraction, ``exp``); ``experiments.latency``'s ``pallas`` variant compares the
-final state bit for bit. On by default on a GPU, off on the CPU (:func:`enabled`; on the CPU the
-kernels would run in Pallas's interpreter, which is for tests).
+Exp. 2). On an H100 the indices, the features and the window add are bitwise XLA's
+(``python -m experiments.kernel_parity``); the readout is not: its sum is a tree within a piece,
+not the chain of :func:`lmnav.rbf.ordered_sum` (a first, scalar version kept the chain but took
+16.1 + 6.2 µs a step), so GPU results with the kernels are other runs than the XLA graph's and are
+labelled (``runner.describe_devices``). On by default on a GPU, off on the CPU (:func:`enabled`;
+on the CPU the kernels would run in Pallas's interpreter, which is for tests).
 """
 
 from __future__ import annotations
@@ -33,8 +34,8 @@ from jax.experimental.pallas import triton as plt
 
 F32 = jnp.float32
 I32 = jnp.int32
-# the Triton backend (not Mosaic GPU: it does not batch a kernel under vmap), one warp: the
-# kernels are scalar code, one program per lane
+# the Triton backend (not Mosaic GPU: it does not batch a kernel under vmap); one warp per
+# program (a lane's window is at most a few hundred values)
 _PARAMS = plt.CompilerParams(num_warps=1, num_stages=1)
 
 
