@@ -71,22 +71,12 @@ def authors_runs(gitdir):
     return [int(v) for v in _EPOCHS.findall(txt)]
 
 
-def lmnav_runs(files):
-    conv, n = [], 0
+def lmnav_rows(files):
+    rows = []
     for name in files:
         with open(RESULTS / name) as fh:
-            for r in csv.DictReader(fh):
-                n += 1
-                if r["status"] == "converged":
-                    conv.append(int(r["trials"]))
-    return conv, n
-
-
-def describe(conv, n):
-    t = np.asarray(conv, float)
-    return dict(n=n, converged=len(conv), mean=float(t.mean()), sd=float(t.std()), median=float(np.median(t)),
-                q1=float(np.percentile(t, 25)), q3=float(np.percentile(t, 75)), min=int(t.min()), max=int(t.max()),
-                se=float(t.std() / np.sqrt(len(t))))
+            rows += list(csv.DictReader(fh))
+    return rows
 
 
 AUTHORS_WEIGHTS = "archive/bassel/nimm/nimm_rl_ico_mg_large_environment/sim/{}_Weights"
@@ -141,6 +131,9 @@ def phase0(args) -> int:
 
 def main(argv=None) -> int:
     sys.path.insert(0, str(HERE.parent))
+    sys.path.insert(0, str(HERE))
+    from exp4_compare import summary  # the same summary as the other Exp. 4 comparisons
+
     from lmnav.io.report import ks_2samp
 
     ap = argparse.ArgumentParser(prog="python docs/exp4_authors_cpp.py", description=__doc__.split("\n")[0])
@@ -166,17 +159,16 @@ def main(argv=None) -> int:
             w = csv.writer(fh)
             w.writerow(["seed", "status", "epochs"])
             w.writerows(runs)
-    ended = [r for r in runs if r[1] != "unfinished"]
-    conv = [e for _, s, e in runs if s == "converged"]
+    ended = [dict(trials=e, status=st) for _, st, e in runs if st != "unfinished"]
+    conv = [r["trials"] for r in ended if r["status"] == "converged"]
     rows = {}
     if conv:
-        rows["authors' code, rebuilt"] = (describe(conv, len(ended)), conv)
+        rows["authors' code, rebuilt"] = summary(ended)
     auth = authors_runs(args.authors)
     if auth:
-        rows["authors' results file"] = (describe(auth, len(auth)), auth)
+        rows["authors' results file"] = summary([dict(trials=e, status="converged") for e in auth])
     for name, files in LMNAV.items():
-        c, n = lmnav_runs(files)
-        rows[name] = (describe(c, n), c)
+        rows[name] = summary(lmnav_rows(files))
     unfinished = [s for s, st, _ in runs if st == "unfinished"]
     print(f"rebuilt code: {len(runs)} seed directories, {len(conv)} converged, "
           f"{sum(1 for r in runs if r[1] == 'capped')} capped at 1,000, {len(unfinished)} unfinished"
@@ -186,8 +178,8 @@ def main(argv=None) -> int:
     ref = rows.get("authors' code, rebuilt")
     hdr = f"{'':44} {'n':>4} {'conv':>4} {'mean':>7} {'sd':>7} {'se':>6} {'median':>7} {'q1-q3':>11} {'min-max':>9}  KS vs rebuilt"
     print(hdr)
-    for name, (d, c) in rows.items():
-        ks = "" if ref is None or name == "authors' code, rebuilt" else ks_2samp(c, ref[1])
+    for name, d in rows.items():
+        ks = "" if ref is None or name == "authors' code, rebuilt" else ks_2samp(d["trials"], ref["trials"])
         kss = f"D {ks['D']:.2f} p {ks['p']:.3f}" if ks else ""
         print(f"{name:44} {d['n']:>4} {d['converged']:>4} {d['mean']:>7.1f} {d['sd']:>7.1f} {d['se']:>6.1f} "
               f"{d['median']:>7.0f} {d['q1']:>5.0f}-{d['q3']:<5.0f} {d['min']:>4}-{d['max']:<4}  {kss}")

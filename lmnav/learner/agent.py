@@ -265,8 +265,8 @@ class Agent:
         inc_a, gated = actor.increment(delta_p, ag.e_prev, ag.phi_prev, learn)
         w, opt_c, opt_a, pend, diverged = ag.w, ag.opt_c, ag.opt_a, ag.pend, sc.diverged
         idx_prev = ag.idx_prev if self.windowed else None
-        # the per-sample factors of phi_prev in inc_c, inc_a (the Pallas window add takes these)
-        coef = jnp.stack([jnp.where(learn, delta, 0.0), jnp.where(gated, ag.e_prev, 0.0)])
+        # the per-sample factors of phi_prev in inc_c, inc_a (what the Pallas window add takes)
+        coef = jnp.stack([jnp.where(learn, delta, 0.0), jnp.where(gated, ag.e_prev, 0.0)]) if self.pallas else None
         if st.online and self.plain_sgd and idx_prev is not None:
             # plain SGD: w + lr * inc at the window's units only (the same arithmetic as the
             # optax sgd transformation applied to the dense increment, without touching all N)
