@@ -4,6 +4,7 @@ committed code, rebuilt").
 
     python docs/exp4_authors_cpp.py table RUNDIR [--authors GITDIR] [--csv OUT]
     python docs/exp4_authors_cpp.py phase0 RUNDIR --authors GITDIR [--trials 11] [--csv OUT]
+    python docs/exp4_authors_cpp.py yaw RUNDIR [--out TXT]
 
 RUNDIR holds one directory per seed, ``seed<N>/``, each with the ``Results_ENV1_22_10.txt`` that the
 authors' ``RobotState::reset_robot_state`` appends to (``WRITE_AVERAGE_FILE`` 1): one line
@@ -17,6 +18,16 @@ rebuild with ``WRITE_CRITIC_ACTOR_WEIGHTS_TO_TEXT_FILE`` 1), the change per tria
 units (1,500 units = 5 x 5 x 5 x 12 in C order, the subgoal last: units with index % 12 == 0),
 sum of |row E+1 - row E| (row 0 = zeros), beside the same of the authors' logged files. Pure
 reading: it runs no simulation.
+
+``yaw``: the robot's yaw response to the command u, from each seed's ``steplog.csv`` (the step-log
+build: per control step E, stepnumber, u_clipped, robot_heading, ...). It fits the heading change
+of each step, psi(t+1) - psi(t), on u(t), u(t-1), ... (a free impulse response of 8 steps, the
+instant model -k u(t), and a first-order lag of the yaw rate, omega' = (-k u - omega) / tau, whose
+mean over each step turns the robot), prints the mean response to a jump of u (|du| > 0.1), and
+then drives lmnav's kinematic body (configs/exp4.yaml) open loop with each logged trial's motor
+commands (the previous trial's last u for the 11 held steps) with ``robot.turn_lag`` 0 and the
+config's value, against the logged heading: per step and over 1 s (25 steps). Steps 0-40 of each
+trial (the start from rest) are left out of the fits; teleports (|dpsi| > 3 rad/s) everywhere.
 """
 
 from __future__ import annotations
@@ -129,6 +140,155 @@ def phase0(args) -> int:
     return 0
 
 
+DT = 0.04  # Exp. 4's control period (s)
+NK = 8  # steps of the free impulse response
+
+
+def read_steplog(path: Path):
+    """One dict of arrays per trial (E) of a step log: u, psi, stepnumber."""
+    cols = {"E": [], "stepnumber": [], "u_clipped": [], "robot_heading": []}
+    with open(path, newline="") as fh:
+        for row in csv.DictReader(fh):
+            if any(row.get(k) in (None, "") for k in cols):  # the last line of a run that was stopped
+                continue
+            for k in cols:
+                cols[k].append(float(row[k]))
+    a = {k: np.asarray(v) for k, v in cols.items()}
+    trials = []
+    for e in np.unique(a["E"]):
+        m = a["E"] == e
+        trials.append(dict(u=a["u_clipped"][m], psi=np.unwrap(a["robot_heading"][m]), step=a["stepnumber"][m]))
+    return trials
+
+
+def lag_impulse(tau: float, n: int = NK, dt: float = DT):
+    """Heading change per step of dt after a unit jump of the command at step 0 (per unit of k dt),
+    first-order lag tau: the mean of omega over step j is 1 - (tau / dt) (1 - a) a^j, a = exp(-dt / tau)."""
+    if tau <= 0:
+        return np.eye(n)[0]
+    a = np.exp(-dt / tau)
+    r = 1.0 - (tau / dt) * (1.0 - a) * a ** np.arange(n)
+    return np.diff(np.r_[0.0, r])
+
+
+def yaw_design(trials, skip: int = 40):
+    """(y, X): y = (psi(t+1) - psi(t)) / dt, X[:, j] = u(t - j), for steps t > skip of every trial."""
+    ys, xs = [], []
+    for tr in trials:
+        u, dpsi = tr["u"], np.diff(tr["psi"]) / DT
+        for t in range(max(skip, NK), len(dpsi)):
+            if abs(dpsi[t]) <= 3.0:
+                ys.append(dpsi[t])
+                xs.append(u[t - np.arange(NK)])
+    return np.asarray(ys), np.asarray(xs)
+
+
+def yaw_fits(y, X):
+    """Free impulse, instant model and the best first-order lag (tau on a 1 ms grid, k by least squares)."""
+    free, *_ = np.linalg.lstsq(X, y, rcond=None)
+    out = {"free": (free, float(np.sqrt(np.mean((y - X @ free) ** 2))))}
+    best = None
+    for tau in np.r_[0.0, np.arange(0.001, 0.2005, 0.001)]:
+        z = X @ lag_impulse(tau)
+        k = float(z @ y / (z @ z))
+        rms = float(np.sqrt(np.mean((y - k * z) ** 2)))
+        if tau == 0:
+            out["instant"] = (k, rms)
+        if best is None or rms < best[2]:
+            best = (float(tau), k, rms)
+    out["lag"] = best
+    return out
+
+
+def jump_response(trials, jump: float = 0.1, skip: int = 40):
+    """Mean yaw rate change per unit jump of u at step t, for steps t-1 ... t+5 (the rate of step t-3 as the base)."""
+    acc = {k: [] for k in range(-1, 6)}
+    for tr in trials:
+        u, dpsi, step = tr["u"], np.diff(tr["psi"]) / DT, tr["step"]
+        for t in np.flatnonzero(np.abs(np.diff(u)) > jump) + 1:
+            if step[t] <= skip or t - 3 < 0 or t + 5 >= len(dpsi):
+                continue
+            du = u[t] - u[t - 1]
+            for k in acc:
+                acc[k].append((dpsi[t + k] - dpsi[t - 3]) / du)
+    return {k: float(np.median(v)) for k, v in acc.items()}, len(acc[0])
+
+
+def lmnav_headings(trials, overrides):
+    """lmnav's kinematic body (configs/exp4.yaml with ``overrides``) driven by each trial's motor commands
+    from rest: the heading change of every step (the body's yaw does not depend on its position here)."""
+    import jax
+    import jax.numpy as jnp
+
+    from lmnav import loop
+    from lmnav.config import load_config
+    from lmnav.params import params_from_config, static_from_config
+
+    cfg = load_config("exp4", overrides)
+    st, p = static_from_config(cfg), params_from_config(cfg).env
+    body = loop.make_body(st)
+    hold = cfg.bind.motor_hold_steps
+
+    @jax.jit
+    def run(m):
+        def f(s, mu):
+            n = body.step(s, mu, jnp.float32(1.0), p)
+            return n, n.psi - s.psi
+        return jax.lax.scan(f, body.reset(body.init()), m)[1]
+
+    out, last = [], 0.0
+    for tr in trials:
+        m = np.where(tr["step"] < hold, last, tr["u"]).astype(np.float32)
+        out.append(np.asarray(run(jnp.asarray(m)))[:-1] / DT)
+        last = float(tr["u"][-1])
+    return out
+
+
+def yaw(args) -> int:
+    files = sorted(args.rundir.glob("seed*/steplog.csv"), key=lambda p: int(re.sub(r"\D", "", p.parent.name) or 0))
+    if not files:
+        print(f"yaw: no seed*/steplog.csv under {args.rundir}", file=sys.stderr)
+        return 2
+    trials, lines = [], []
+    for f in files:
+        trials += read_steplog(f)
+    y, X = yaw_design(trials)
+    fits = yaw_fits(y, X)
+    free, rms_free = fits["free"]
+    k0, rms0 = fits["instant"]
+    tau, k, rms = fits["lag"]
+    say = lines.append
+    say(f"step logs: {len(files)} seeds, {len(trials)} trials, {len(y)} steps after step 40 "
+        f"(heading change per step of {DT} s against u(t - j))")
+    say(f"free impulse, j = 0..{NK - 1} (rad/s per unit u): " + " ".join(f"{v:+.3f}" for v in free)
+        + f"; sum {free.sum():+.3f}; rms {rms_free:.4f} rad/s")
+    say(f"instant, -k u(t): k {-k0:.3f}; rms {rms0:.4f} rad/s")
+    say(f"first-order lag: tau {tau:.3f} s, k {-k:.3f}; rms {rms:.4f} rad/s; impulse "
+        + " ".join(f"{v:+.3f}" for v in k * lag_impulse(tau)))
+    jr, n_j = jump_response(trials)
+    say(f"after a jump of u at step t (|du| > 0.1, {n_j} jumps), yaw-rate change per unit du, steps t-1..t+5: "
+        + " ".join(f"{jr[j]:+.3f}" for j in sorted(jr)))
+    for name, ov in (("robot.turn_lag=0", ["robot.turn_lag=0"]), ("configs/exp4.yaml", [])):
+        pred = lmnav_headings(trials, ov)
+        e1, e25 = [], []
+        for tr, ph in zip(trials, pred):
+            dpsi = np.diff(tr["psi"]) / DT
+            ok = (tr["step"][:-1] > 11) & (np.abs(dpsi) <= 3.0)
+            e1.append((ph - dpsi)[ok] * DT)
+            t = np.flatnonzero(tr["step"][:-1] > 11)
+            for s0 in range(int(t[0]) if len(t) else len(dpsi), len(dpsi) - 25, 25):
+                if np.all(np.abs(dpsi[s0:s0 + 25]) <= 3.0):
+                    e25.append(float((ph[s0:s0 + 25] - dpsi[s0:s0 + 25]).sum() * DT))
+        e1, e25 = np.concatenate(e1), np.asarray(e25)
+        say(f"lmnav's body, {name}: heading error per step rms {np.degrees(np.sqrt(np.mean(e1 ** 2))):.3f} deg; "
+            f"over 1 s (25 steps, {len(e25)} windows) rms {np.degrees(np.sqrt(np.mean(e25 ** 2))):.2f} deg, "
+            f"90th pct |err| {np.degrees(np.quantile(np.abs(e25), 0.9)):.2f} deg")
+    print("\n".join(lines))
+    if args.out:
+        args.out.write_text("\n".join(lines) + "\n")
+    return 0
+
+
 def main(argv=None) -> int:
     sys.path.insert(0, str(HERE.parent))
     sys.path.insert(0, str(HERE))
@@ -147,9 +307,14 @@ def main(argv=None) -> int:
     ph.add_argument("--authors", default=None, metavar="GITDIR")
     ph.add_argument("--trials", type=int, default=11)
     ph.add_argument("--csv", type=Path, default=None, metavar="OUT")
+    yw = sub.add_parser("yaw")
+    yw.add_argument("rundir", type=Path)
+    yw.add_argument("--out", type=Path, default=None, metavar="TXT")
     args = ap.parse_args(argv)
     if args.cmd == "phase0":
         return phase0(args)
+    if args.cmd == "yaw":
+        return yaw(args)
     if not args.rundir.is_dir():
         print(f"rundir: {args.rundir} is not a directory", file=sys.stderr)
         return 2

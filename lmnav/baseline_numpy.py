@@ -256,6 +256,7 @@ class NumpyAgent:
         st, N, D, nph, nl = self.static, self.N, self.D, self.nph, self.nl
         self.x, self.y, self.psi = self._start_pose()
         self.drive = F32(0)  # drive level of the speed lag (0 = at rest)
+        self.omega = F32(0)  # yaw rate of the turn lag (0 = at rest)
         self.noise = np.zeros(self.n_noise, F32)
         self.comp = np.zeros((nl, 2), F32)
         self.bearing = np.zeros(nl, F32)
@@ -612,7 +613,7 @@ class NumpyAgent:
         # 11. move, or teleport on failure
         if failure:
             self.x, self.y, self.psi = self._start_pose(reset=True)
-            self.drive = F32(0)
+            self.drive, self.omega = F32(0), F32(0)
         else:
             self._move(motor_u, motor_go)
         self.sd, self.counter, self.phase_steps, self.stepnumber = sd, counter, phase_steps, stepnumber + 1
@@ -633,6 +634,10 @@ class NumpyAgent:
             self.drive = F32(go + (self.drive - go) * a)
         v = p["robot.speed"] * (F32(1) - p["robot.speed_drop"] * np.abs(u)) * g
         om = -p["robot.turn_rate"] * u * g
+        if st.turn_lag:  # omega' = (cmd - omega) / tau_w over the step: its mean turns, its end is kept
+            a = F32(np.exp(F32(-st.dt) / p["robot.turn_lag"]))
+            om, self.omega = (F32(om + (self.omega - om) * (p["robot.turn_lag"] / F32(st.dt)) * (F32(1) - a)),
+                              F32(om + (self.omega - om) * a))
         nx = self.x + v * np.cos(self.psi) * F32(st.dt)
         ny = self.y + v * np.sin(self.psi) * F32(st.dt)
         psi = F32(self.psi + om * F32(st.dt))

@@ -111,6 +111,11 @@ class RobotCfg:
                               "standstill: v and omega scale with a drive level that follows the wheel command "
                               "(1 driving, 0 stopped) and is 0 after every teleport to the start (spec §8: NIMM "
                               "tau ~ 0.05 s, full speed in ~0.2 s); 0 = none (instant speed)")
+    turn_lag: float = _f(0.0, lo=0.0, hi=1.0,
+                         doc="kinematic backend: time constant (s) of a first-order lag of the yaw rate: omega "
+                             "follows the commanded -turn_rate * u (times the drive level) instead of taking it at "
+                             "once, and is 0 after every teleport; 0 = none (instant yaw). Exp. 4: 0.04, the yaw "
+                             "response of the authors' rebuilt simulation (docs/fidelity.md)")
     body_radius: float = _f(0.5, lo=0.0, lo_open=True, doc="collision radius (m)")
     collision: str = _f("slide", choices=("stop", "slide"),
                         doc="a step into a wall/box: slide (keep the tangential part) or stop (stay put)")

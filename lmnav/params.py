@@ -78,7 +78,7 @@ def get(params: Params, key: str):
 def replace(params: Params, values: Mapping[str, object]) -> Params:
     """``params`` with the leaves at these config keys (or aliases) set (as float32 arrays, any
     shape: a batch axis included). No config validation and no static switch is checked here:
-    a value that would switch a code path in :class:`Static` (e.g. robot.speed_lag from 0 to > 0)
+    a value that would switch a code path in :class:`Static` (e.g. robot.speed_lag or robot.turn_lag from 0 to > 0)
     needs a new config (``apply_overrides``) instead."""
     groups = {}
     for key, v in values.items():
@@ -137,6 +137,7 @@ class Static:
     collision: str  # "stop" | "slide"
     contact_turn: bool  # the kinematic body turns towards an obstacle it pushes into (robot.contact_turn_rate > 0)
     speed_lag: bool  # the kinematic body's drive follows the command with a lag (robot.speed_lag > 0)
+    turn_lag: bool  # the kinematic body's yaw rate follows the command with a lag (robot.turn_lag > 0)
     distance_filter_reset: bool  # zero d~ at each trial start
     control_interval: int
     reward_steps: int
@@ -208,6 +209,7 @@ def static_from_config(cfg: Config) -> Static:
         collision=cfg.robot.collision,
         contact_turn=cfg.robot.contact_turn_rate > 0,
         speed_lag=cfg.robot.speed_lag > 0,
+        turn_lag=cfg.robot.turn_lag > 0,
         distance_filter_reset=cfg.sensors.distance_filter_reset,
         control_interval=cfg.robot.control_interval,
         reward_steps=cfg.reward.steps,

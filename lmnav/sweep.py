@@ -434,7 +434,7 @@ def plan(cfg: Config, grid_or_configs, seeds: Optional[int] = None, seed: int = 
             c = apply_overrides(ccfg, [_override(k, v) for k, v in pt.items()])
             if static_from_config(c) != static:  # a traced value that also switches a code path
                 raise ConfigError(f"{', '.join(pt)}: changes a static setting and cannot be swept (robot."
-                                  f"contact_turn_rate and robot.speed_lag switch their code path on when > 0, learning.sample_clip "
+                                  f"contact_turn_rate, robot.speed_lag and robot.turn_lag switch their code path on when > 0, learning.sample_clip "
                                   f"when set: sweep them over values that are all > 0 / set, from a config where "
                                   f"they are)")
             ps.append(params_from_config(c))

@@ -38,3 +38,33 @@ def test_phase0_changes_take_the_subgoal_0_units():
     w[2, 0] = 0.5
     assert m.phase0_changes(w, 2) == [0.75, 0.25, None]
     assert m._weights("1 2\n3 4\n").tolist() == [[0, 0], [1, 2], [3, 4]]
+
+
+def test_yaw_fit_recovers_a_known_lag(tmp_path):
+    """A synthetic step log whose heading follows u through a first-order lag (tau 0.03 s, k 4.0):
+    the fit finds tau and k, and the instant model fits worse."""
+    m = _mod()
+    assert np.allclose(m.lag_impulse(0.0), np.eye(m.NK)[0]) and abs(m.lag_impulse(0.03).sum() - 1) < 1e-3
+    rng = np.random.default_rng(0)
+    d = tmp_path / "seed1"
+    d.mkdir()
+    lines = ["E,stepnumber,u_clipped,robot_heading"]
+    tau, k, dt, fine = 0.03, 4.0, m.DT, 400
+    for e in range(3):
+        u = np.repeat(rng.uniform(-0.2, 0.2, 30), 10)  # held 10 steps, then a jump
+        om, psi = 0.0, 0.5
+        for t, ut in enumerate(u):
+            lines.append(f"{e},{t},{ut:.9f},{np.angle(np.exp(1j * psi)):.9f}")
+            for _ in range(fine):  # exact enough: 0.1 ms substeps
+                om += (-k * ut - om) * (dt / fine) / tau
+                psi += om * dt / fine
+    lines.append("3,0,0.1,")  # a truncated last line (a stopped run) is skipped
+    (d / "steplog.csv").write_text("\n".join(lines) + "\n")
+    trials = m.read_steplog(d / "steplog.csv")
+    assert len(trials) == 3 and len(trials[0]["u"]) == 300
+    y, X = m.yaw_design(trials)
+    f = m.yaw_fits(y, X)
+    t_fit, k_fit, rms = f["lag"]
+    assert abs(t_fit - tau) <= 0.0015 and abs(-k_fit - k) < 0.02 * k and rms < 0.2 * f["instant"][1]
+    jr, n = m.jump_response(trials)
+    assert n > 40 and abs(jr[-1]) < 0.01 * k and -1.01 * k < jr[5] < -0.97 * k and jr[0] > -0.6 * k  # slow at first, then k

@@ -259,6 +259,38 @@ def test_speed_lag_from_standstill_hand_computed():
     assert float(s.drive) == pytest.approx(math.exp(-0.4), abs=1e-6)
 
 
+def test_turn_lag_hand_computed():
+    """robot.turn_lag (Exp. 4: 0.04 s, fitted to the authors' rebuilt simulation): the yaw rate follows
+    the command, first order. dt 0.04 s, 4.35 rad/s per u, u = 0.2 held from rest, full drive: the
+    heading after n steps is -0.87 (0.04 n - 0.04 (1 - e^-n)): n = 1: -0.0128022 rad, n = 5:
+    -0.139435 rad (instant: -0.0348, -0.174); omega after 5 steps -0.87 (1 - e^-5) = -0.864138."""
+    for lag, psi1, psi5, om5 in ((0.04, -0.0128022, -0.139435, -0.864138), (0.0, -0.0348, -0.174, 0.0)):
+        c = load_config("exp4", [f"robot.turn_lag={lag}", "robot.speed_lag=0"])
+        st, p = static_from_config(c), params_from_config(c).env
+        assert st.turn_lag == (lag > 0)
+        body = loop.make_body(st)
+        s0 = body.init()
+        assert float(s0.omega) == 0.0
+        s, psis = s0, []
+        for _ in range(5):
+            s = body.step(s, jnp.float32(0.2), jnp.float32(1.0), p)
+            psis.append(float(s.psi - s0.psi))
+        assert psis[0] == pytest.approx(psi1, abs=2e-6), lag
+        assert psis[4] == pytest.approx(psi5, abs=5e-6), lag
+        assert float(s.omega) == pytest.approx(om5, abs=2e-6), lag
+        assert float(body.reset(s).omega) == 0.0  # a teleport leaves the robot at rest
+        # the path still goes straight ahead at the start of each step: the position uses psi before the step
+        assert float(s.x - s0.x) == pytest.approx(0.0, abs=0.02)
+    # with the speed lag too (the Exp. 4 config), the command itself is scaled by the drive level
+    c = load_config("exp4")
+    st, p = static_from_config(c), params_from_config(c).env
+    assert st.turn_lag and st.speed_lag and float(p.turn_lag) == pytest.approx(0.04)
+    body = loop.make_body(st)
+    s = body.step(body.init(), jnp.float32(0.2), jnp.float32(1.0), p)
+    g = 1.0 - 1.25 * (1.0 - math.exp(-0.8))  # the drive's mean over the first step (tau 0.05 s)
+    assert float(s.psi) - math.pi / 2 == pytest.approx(-0.87 * g * 0.04 * math.exp(-1.0), abs=2e-6)
+
+
 def test_speed_lag_restarts_at_rest_after_a_teleport():
     """In the loop, the step that ends a trial (ray failure) teleports the robot with drive 0."""
     c = load_config("exp2", ["robot.speed_lag=0.05", "robot.start=[27, -9.5, 90]"])  # 2.5 m south of b3

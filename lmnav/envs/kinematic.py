@@ -14,6 +14,11 @@ With ``speed_lag`` the drive is not instant (spec §8: the NIMM reaches full spe
 standstill, first order, tau = params.speed_lag): a drive level g follows the command go,
 g' = (go - g) / tau, and is 0 after every teleport (the robot restarts at rest); v and omega scale
 with g's mean over the control step instead of go.
+With ``turn_lag`` the yaw rate is not instant either: omega follows the commanded
+-turn_rate u g with time constant tau_w = params.turn_lag, omega' = (cmd - omega) / tau_w, and the
+heading moves by omega's exact mean over the control step; omega is 0 after every teleport. (The
+authors' rebuilt NIMM simulation turns with this lag: tau_w = 0.04 s at Delta t = 0.04 s,
+docs/fidelity.md.)
 """
 
 from __future__ import annotations
@@ -43,6 +48,7 @@ class KinState:
     y: jnp.ndarray
     psi: jnp.ndarray
     drive: jnp.ndarray  # drive level g in [0, 1] (fraction of the commanded speed reached); used with speed_lag
+    omega: jnp.ndarray  # yaw rate (rad/s) at the end of the last step; used with turn_lag
 
 
 @dataclass(frozen=True)
@@ -56,25 +62,30 @@ class KinematicBody:
     contact_turn: bool = False  # turn towards an obstacle the step pushes into (params.contact_turn_rate)
     speed_lag: bool = False  # the drive follows the command with time constant params.speed_lag (s)
     reset_pose: tuple | None = None  # pose of every teleport (robot.reset); None: the start pose
+    turn_lag: bool = False  # the yaw rate follows the command with time constant params.turn_lag (s)
 
     def init(self, key=None) -> KinState:
         x, y, h = self.start
         f = jnp.float32
-        return KinState(jnp.asarray(x, f), jnp.asarray(y, f), jnp.asarray(math.radians(h), f), jnp.asarray(0.0, f))
+        return KinState(jnp.asarray(x, f), jnp.asarray(y, f), jnp.asarray(math.radians(h), f), jnp.asarray(0.0, f),
+                        jnp.asarray(0.0, f))
 
     def reset(self, state: KinState) -> KinState:
         if self.reset_pose is None or tuple(self.reset_pose) == tuple(self.start):
             return self.init()
         x, y, h = self.reset_pose
         f = jnp.float32
-        return KinState(jnp.asarray(x, f), jnp.asarray(y, f), jnp.asarray(math.radians(h), f), jnp.asarray(0.0, f))
+        return KinState(jnp.asarray(x, f), jnp.asarray(y, f), jnp.asarray(math.radians(h), f), jnp.asarray(0.0, f),
+                        jnp.asarray(0.0, f))
 
     def step(self, state: KinState, u, go, params) -> KinState:
         drive, g = state.drive, go
         if self.speed_lag:
             g, drive = lagged_drive(state.drive, go, params.speed_lag, self.dt)
         v = params.speed * (1.0 - params.speed_drop * jnp.abs(u)) * g
-        om = -params.turn_rate * u * g
+        om, omega = -params.turn_rate * u * g, state.omega
+        if self.turn_lag:
+            om, omega = lagged_drive(state.omega, om, params.turn_lag, self.dt)
         nx = state.x + v * jnp.cos(state.psi) * self.dt
         ny = state.y + v * jnp.sin(state.psi) * self.dt
         psi = state.psi + om * self.dt
@@ -86,9 +97,9 @@ class KinematicBody:
             psi = psi + jnp.where(touching, params.contact_turn_rate * sin_phi * go * self.dt, 0.0)
         if self.collision == "slide":
             sx, sy = geometry.slide(self.obstacles, state.x, state.y, nx, ny, self.body_radius)
-            return KinState(sx, sy, psi, drive)
+            return KinState(sx, sy, psi, drive, omega)
         blocked = geometry.collides(self.obstacles, nx, ny, self.body_radius)
-        return KinState(jnp.where(blocked, state.x, nx), jnp.where(blocked, state.y, ny), psi, drive)
+        return KinState(jnp.where(blocked, state.x, nx), jnp.where(blocked, state.y, ny), psi, drive, omega)
 
     def pose(self, state: KinState):
         return state.x, state.y, state.psi

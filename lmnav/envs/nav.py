@@ -65,6 +65,7 @@ class EnvParams:
     turn_rate: jnp.ndarray = traced.field("robot.turn_rate")
     speed_drop: jnp.ndarray = traced.field("robot.speed_drop")
     speed_lag: jnp.ndarray = traced.field("robot.speed_lag")
+    turn_lag: jnp.ndarray = traced.field("robot.turn_lag")
     contact_turn_rate: jnp.ndarray = traced.field("robot.contact_turn_rate")
     # sensors
     noise: jnp.ndarray = traced.field("robot.noise")
