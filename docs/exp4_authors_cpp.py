@@ -5,6 +5,8 @@ committed code, rebuilt").
     python docs/exp4_authors_cpp.py table RUNDIR [--authors GITDIR] [--csv OUT]
     python docs/exp4_authors_cpp.py phase0 RUNDIR --authors GITDIR [--trials 11] [--csv OUT]
     python docs/exp4_authors_cpp.py yaw RUNDIR [--out TXT]
+    python docs/exp4_authors_cpp.py tests RUNDIR [--lmnav TESTS_CSV ...] [--out TXT]
+    python docs/exp4_authors_cpp.py start RUNDIR [--out TXT]
 
 RUNDIR holds one directory per seed, ``seed<N>/``, each with the ``Results_ENV1_22_10.txt`` that the
 authors' ``RobotState::reset_robot_state`` appends to (``WRITE_AVERAGE_FILE`` 1): one line
@@ -28,6 +30,18 @@ then drives lmnav's kinematic body (configs/exp4.yaml) open loop with each logge
 commands (the previous trial's last u for the 11 held steps) with ``robot.turn_lag`` 0 and the
 config's value, against the logged heading: per step and over 1 s (25 steps). Steps 0-40 of each
 trial (the start from rest) are left out of the fits; teleports (|dpsi| > 3 rad/s) everywhere.
+
+``tests``: how soon the greedy tests get past S2 and S5. The authors' program prints
+``current goal = N`` (targets collected) at the end of every trial into its stdout
+(``seed<N>/stdout.log``); the test trials are E = 0, 10, 20, ... For each seed the first test
+with N >= 2 (past S2) and N >= 5, against the same from lmnav's ``tests.csv`` files (column
+``reached``).
+
+``start``: the start from rest after each teleport, from the step logs: the median path covered
+after n control steps (trials 1, 2, ...; the first 80 steps), the distance lost against the steady
+speed, the first-order lag tau that fits that path (the ``robot.speed_lag`` model: path =
+v (t - tau (1 - exp(-t / tau)))), and the heading change over the 12 held steps against what the
+held command would give at full speed; beside lmnav's kinematic body (configs/exp4.yaml) from rest.
 """
 
 from __future__ import annotations
@@ -289,6 +303,137 @@ def yaw(args) -> int:
     return 0
 
 
+def start_paths(trials_xy, n: int = 80):
+    """(median path after k steps for k = 0..n-1, median steady speed) over trials of >= n steps."""
+    paths, speeds = [], []
+    for x, y in trials_xy:
+        if len(x) < n:
+            continue
+        s = np.r_[0.0, np.cumsum(np.hypot(np.diff(x), np.diff(y)))]
+        paths.append(s[:n])
+        speeds.append((s[n - 1] - s[n - 21]) / (20 * DT))
+    return np.median(np.asarray(paths), 0), float(np.median(speeds))
+
+
+def lag_path(tau: float, v: float, n: int):
+    t = np.arange(n) * DT
+    return v * (t - tau * (1.0 - np.exp(-t / tau))) if tau > 0 else v * t
+
+
+def fit_start_lag(path, v):
+    """tau (1 ms grid) whose first-order path fits the measured one best (least squares over the steps)."""
+    taus = np.arange(0.001, 0.6005, 0.001)
+    err = [float(np.sum((lag_path(t, v, len(path)) - path) ** 2)) for t in taus]
+    return float(taus[int(np.argmin(err))])
+
+
+def start(args) -> int:
+    files = sorted(args.rundir.glob("seed*/steplog.csv"), key=lambda p: int(re.sub(r"\D", "", p.parent.name) or 0))
+    if not files:
+        print(f"start: no seed*/steplog.csv under {args.rundir}", file=sys.stderr)
+        return 2
+    xy, held = [], []
+    for f in files:
+        cols = {"E": [], "robot_x": [], "robot_y": [], "robot_heading": [], "u_clipped": []}
+        with open(f, newline="") as fh:
+            for row in csv.DictReader(fh):
+                if any(row.get(k) in (None, "") for k in cols):
+                    continue
+                for k in cols:
+                    cols[k].append(float(row[k]))
+        a = {k: np.asarray(v) for k, v in cols.items()}
+        last = None
+        for e in np.unique(a["E"]):
+            m = a["E"] == e
+            if e >= 1:
+                xy.append((a["robot_x"][m], a["robot_y"][m]))
+                if last is not None and abs(last) > 0.02 and m.sum() > 12:
+                    h = np.unwrap(a["robot_heading"][m])
+                    held.append((h[12] - h[0]) / (-4.33 * last * 12 * DT))
+            last = a["u_clipped"][m][-1]
+    path, v = start_paths(xy)
+    tau = fit_start_lag(path, v)
+    lines = [f"step logs: {len(files)} seeds, {len(xy)} trial starts (trials >= 1, >= 80 steps); steady speed {v:.3f} m/s"]
+    ks = (1, 2, 5, 10, 12, 15, 20, 30, 79)
+    lines.append("path after k steps (m), rebuilt code: " + ", ".join(f"{k}: {path[k]:.3f}" for k in ks)
+                 + f"; lost against the steady speed after 79 steps: {v * 79 * DT - path[79]:.3f} m")
+    lines.append(f"first-order lag fitted to that path: tau {tau:.3f} s (lost v tau = {v * tau:.3f} m); path "
+                 + ", ".join(f"{k}: {lag_path(tau, v, 80)[k]:.3f}" for k in ks))
+    lines.append(f"heading change over the 12 held steps / -4.33 u_held 12 dt (|u_held| > 0.02, {len(held)} starts): "
+                 f"median {np.median(held):.3f}" if held else "no start with a held |u| > 0.02")
+    import jax.numpy as jnp
+
+    from lmnav import loop
+    from lmnav.config import load_config
+    from lmnav.params import params_from_config, static_from_config
+
+    for name, ov in (("robot.speed_lag=0.05", ["robot.speed_lag=0.05"]), ("configs/exp4.yaml", [])):
+        cfg = load_config("exp4", ov)
+        st, p = static_from_config(cfg), params_from_config(cfg).env
+        body = loop.make_body(st)
+        s, pts = body.reset(body.init()), []
+        for _ in range(80):
+            pts.append((float(s.x), float(s.y)))
+            s = body.step(s, jnp.float32(0.0), jnp.float32(1.0), p)
+        lp = np.r_[0.0, np.cumsum(np.hypot(*np.diff(np.asarray(pts), axis=0).T))]
+        lines.append(f"lmnav's body, {name} (speed {float(p.speed):.3f}): path " + ", ".join(f"{k}: {lp[k]:.3f}" for k in ks)
+                     + f"; lost {float(p.speed) * 79 * DT - lp[79]:.3f} m")
+    print("\n".join(lines))
+    if args.out:
+        args.out.write_text("\n".join(lines) + "\n")
+    return 0
+
+
+_GOAL = re.compile(r"current goal = (\d+)")
+
+
+def cpp_tests(rundir: Path):
+    """{seed: [targets collected at the end of trial E] for E = 0, 1, ...} from each seed's stdout.log."""
+    out = {}
+    for f in rundir.glob("seed*/stdout.log"):
+        if re.fullmatch(r"seed\d+", f.parent.name):
+            out[int(f.parent.name[4:])] = [int(v) for v in _GOAL.findall(f.read_text(errors="replace"))]
+    return out
+
+
+def first_test_past(goals, k: int, every: int = 10):
+    """The first test trial E >= every (E % every == 0) whose run collected >= k targets, else None."""
+    for e in range(every, len(goals), every):
+        if goals[e] >= k:
+            return e
+    return None
+
+
+def _describe(v, n):
+    if not v:
+        return f"0 of {n} seeds"
+    return (f"{len(v)} of {n} seeds; mean {np.mean(v):.1f}, median {np.median(v):.0f} "
+            f"(quartiles {np.percentile(v, 25):.0f}-{np.percentile(v, 75):.0f})")
+
+
+def tests(args) -> int:
+    runs = cpp_tests(args.rundir)
+    if not runs:
+        print(f"tests: no seed*/stdout.log with 'current goal' lines under {args.rundir}", file=sys.stderr)
+        return 2
+    sets = {"authors' code, rebuilt": {s: g for s, g in runs.items() if g}}
+    for name in args.lmnav:
+        by = {}
+        with open(name, newline="") as fh:
+            for row in csv.DictReader(fh):
+                by.setdefault(int(row["seed"]), {})[int(row["trial"])] = int(row["reached"])
+        sets[f"lmnav {name}"] = {s: [t.get(e, -1) for e in range(max(t) + 1)] for s, t in by.items()}
+    lines = []
+    for name, runs_ in sets.items():
+        for k, label in ((2, "past S2"), (5, "past S5")):
+            v = [e for e in (first_test_past(g, k) for g in runs_.values()) if e is not None]
+            lines.append(f"{name}: first test {label}: {_describe(v, len(runs_))}")
+    print("\n".join(lines))
+    if args.out:
+        args.out.write_text("\n".join(lines) + "\n")
+    return 0
+
+
 def main(argv=None) -> int:
     sys.path.insert(0, str(HERE.parent))
     sys.path.insert(0, str(HERE))
@@ -310,7 +455,18 @@ def main(argv=None) -> int:
     yw = sub.add_parser("yaw")
     yw.add_argument("rundir", type=Path)
     yw.add_argument("--out", type=Path, default=None, metavar="TXT")
+    ts = sub.add_parser("tests")
+    ts.add_argument("rundir", type=Path)
+    ts.add_argument("--lmnav", action="append", default=[], metavar="TESTS_CSV")
+    ts.add_argument("--out", type=Path, default=None, metavar="TXT")
+    sa = sub.add_parser("start")
+    sa.add_argument("rundir", type=Path)
+    sa.add_argument("--out", type=Path, default=None, metavar="TXT")
     args = ap.parse_args(argv)
+    if args.cmd == "start":
+        return start(args)
+    if args.cmd == "tests":
+        return tests(args)
     if args.cmd == "phase0":
         return phase0(args)
     if args.cmd == "yaw":

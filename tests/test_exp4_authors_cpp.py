@@ -68,3 +68,36 @@ def test_yaw_fit_recovers_a_known_lag(tmp_path):
     assert abs(t_fit - tau) <= 0.0015 and abs(-k_fit - k) < 0.02 * k and rms < 0.2 * f["instant"][1]
     jr, n = m.jump_response(trials)
     assert n > 40 and abs(jr[-1]) < 0.01 * k and -1.01 * k < jr[5] < -0.97 * k and jr[0] > -0.6 * k  # slow at first, then k
+
+
+def test_first_test_past_reads_the_programs_goal_lines(tmp_path):
+    m = _mod()
+    goals = [0] + [1] * 9 + [1] + [2] * 9 + [3] + [4] * 9 + [5]  # tests 10: 1, 20: 3, 30: 5
+    assert m.first_test_past(goals, 2) == 20 and m.first_test_past(goals, 5) == 30 and m.first_test_past(goals, 6) is None
+    assert m.first_test_past([0, 4, 4], 2) is None  # trial 1 is no test
+    d = tmp_path / "seed3"
+    d.mkdir()
+    (d / "stdout.log").write_text("test trial :)\nepoch_number1 - \n" + "".join(f"1-\ncurrent goal = {g}\n" for g in goals))
+    assert m.cpp_tests(tmp_path) == {3: goals}
+    lm = tmp_path / "tests.csv"
+    lm.write_text("seed,condition,trial,reached,steps\n0,with_ico,0,0,501\n0,with_ico,10,2,900\n1,with_ico,0,0,501\n1,with_ico,10,1,700\n")
+    out = tmp_path / "t.txt"
+    assert m.main(["tests", str(tmp_path), "--lmnav", str(lm), "--out", str(out)]) == 0
+    txt = out.read_text()
+    assert "rebuilt: first test past S2: 1 of 1 seeds; mean 20.0" in txt
+    assert "tests.csv: first test past S2: 1 of 2 seeds; mean 10.0" in txt
+
+
+def test_start_lag_fit_recovers_a_known_lag():
+    """Trial starts whose path follows a first-order drive lag (tau 0.2 s, 1.1 m/s): the fit finds tau."""
+    m = _mod()
+    t = np.arange(80) * m.DT
+    xy = []
+    for k in range(5):
+        s = 1.1 * (t - 0.2 * (1 - np.exp(-t / 0.2)))
+        xy.append((27.0 + 0 * s, -15.0 + s))  # driving north
+    xy.append((np.zeros(30), np.zeros(30)))  # a short trial is left out
+    path, v = m.start_paths(xy)
+    assert abs(v - 1.1) < 1e-6 and path.shape == (80,)
+    assert abs(m.fit_start_lag(path, v) - 0.2) <= 0.001
+    assert np.allclose(m.lag_path(0.0, 1.0, 3), [0, m.DT, 2 * m.DT])

@@ -281,8 +281,8 @@ def test_turn_lag_hand_computed():
         assert float(body.reset(s).omega) == 0.0  # a teleport leaves the robot at rest
         # the path still goes straight ahead at the start of each step: the position uses psi before the step
         assert float(s.x - s0.x) == pytest.approx(0.0, abs=0.02)
-    # with the speed lag too (the Exp. 4 config), the command itself is scaled by the drive level
-    c = load_config("exp4")
+    # with the speed lag too, the command itself is scaled by the drive level
+    c = load_config("exp4", ["robot.speed_lag=0.05"])
     st, p = static_from_config(c), params_from_config(c).env
     assert st.turn_lag and st.speed_lag and float(p.turn_lag) == pytest.approx(0.04)
     body = loop.make_body(st)

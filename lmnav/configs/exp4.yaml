@@ -48,7 +48,7 @@ robot:
   control_interval: 4
   speed: 1.136                # m/s, greedy-log median (spec exp4 §4.2)
   turn_rate: 4.35             # rad/s per unit u, log fit over |u| <= 0.043
-  speed_lag: 0.05             # s: starts each trial at rest (spec §8), as in Exp. 1 and 2
+  speed_lag: 0.28             # s: the start from rest after a teleport, fitted to the authors' rebuilt simulation (0.31 m lost; docs/fidelity.md)
   turn_lag: 0.04              # s: first-order lag of the yaw rate, fitted to the authors' rebuilt simulation (docs/fidelity.md)
   start: [27, -15, 90]        # trial #0, heading north
   reset: [26, -15, 90]        # every later trial: the original code's place() (spec exp4 §4.1, [inferred])
