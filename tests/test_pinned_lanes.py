@@ -19,12 +19,16 @@ import numpy as np
 import pytest
 
 PINS = Path(__file__).with_name("data") / "pinned_lanes.json"
-# (experiment, seeds per condition, overrides): small caps keep the three runs at ~1 min in all
+# (pin name: config, seeds per condition, overrides): small caps keep the runs at ~1 min in all
 CASES = {
-    "exp1": (2, ["learning.epoch_cap=12"]),
-    "exp2": (2, ["learning.epoch_cap=6"]),
-    "exp3": (2, ["learning.epoch_cap=4"]),
-    "exp4": (2, ["learning.epoch_cap=2"]),  # pinned from branch exp4 (f5d5807's code, the 60-seed call's)
+    "exp1": ("exp1", 2, ["learning.epoch_cap=12"]),
+    "exp2": ("exp2", 2, ["learning.epoch_cap=6"]),
+    "exp3": ("exp3", 2, ["learning.epoch_cap=4"]),
+    # Exp. 4 before its two measured robot constants (robot.turn_lag 0, robot.speed_lag 0.05):
+    # pinned from branch exp4 (f5d5807's code, the 60-seed call's), so the keys' off state is that code
+    "exp4_f5d5807": ("exp4", 2, ["learning.epoch_cap=2", "robot.turn_lag=0", "robot.speed_lag=0.05"]),
+    # configs/exp4.yaml as it is (turn_lag 0.04, speed_lag 0.28 since 973ba13): re-pinned there
+    "exp4": ("exp4", 2, ["learning.epoch_cap=2"]),
 }
 
 
@@ -36,8 +40,8 @@ def lanes(name: str) -> list[dict]:
     from lmnav import experiment
     from lmnav.config import load_config
 
-    seeds, ov = CASES[name]
-    cfg = load_config(name, ov)
+    config, seeds, ov = CASES[name]
+    cfg = load_config(config, ov)
     r = experiment.run_study(cfg, seeds=seeds, chunk_steps=20_000)
     out = []
     for i in range(len(r.seeds)):
@@ -58,5 +62,8 @@ def test_pinned_lanes(name):
 if __name__ == "__main__":
     if "--write" in sys.argv:
         PINS.parent.mkdir(exist_ok=True)
-        PINS.write_text(json.dumps({n: lanes(n) for n in sorted(CASES)}, indent=1) + "\n")
+        only = [a for a in sys.argv[1:] if a in CASES]  # --write NAME ...: re-pin those only
+        pins = json.loads(PINS.read_text()) if PINS.exists() else {}
+        pins.update({n: lanes(n) for n in (only or sorted(CASES))})
+        PINS.write_text(json.dumps(dict(sorted(pins.items())), indent=1) + "\n")
         print("wrote", PINS)
