@@ -59,9 +59,16 @@ HERE = Path(__file__).resolve().parent
 RESULTS = HERE / "results"
 AUTHORS_FILE = "archive/bassel/nimm/nimm_rl_ico_mg_large_environment/sim/Results_ENV1_22_10.txt"
 AUTHORS_REPORTED = (168.67, 74.69, 30)  # mean, population sd, n (docs/exp4.md)
-LMNAV = {  # lmnav's 60-seed calls, two key sets each (docs/exp4.md, "Results")
-    "lmnav, reset (26, -15) (default)": ("exp4_trials.csv", "exp4_seed1_trials.csv"),
-    "lmnav, reset (27, -15) (robot.reset=null)": ("exp4_reset27_trials.csv", "exp4_reset27_seed1_trials.csv"),
+LMNAV = {  # lmnav's 60-seed calls, two key sets each (docs/exp4.md, "Results" and "Lockstep")
+    "lmnav f5d5807/c1111db, reset (26, -15)": ("exp4_trials.csv", "exp4_seed1_trials.csv"),
+    "lmnav f5d5807/c1111db, reset (27, -15)": ("exp4_reset27_trials.csv", "exp4_reset27_seed1_trials.csv"),
+    "lmnav a0e8cef (yaw lag), reset (26, -15)": ("exp4_turnlag_trials.csv", "exp4_turnlag_seed1_trials.csv"),
+    "lmnav 0f682d6 (yaw lag + start 0.28 s), reset (26, -15) (default)": ("exp4_measured_trials.csv",
+                                                                          "exp4_measured_seed1_trials.csv"),
+    "lmnav 0f682d6 (yaw lag + start 0.28 s), reset (27, -15) (the rebuilt code's)": (
+        "exp4_measured_reset27_trials.csv", "exp4_measured_reset27_seed1_trials.csv"),
+    "lmnav 0f682d6 (yaw lag + start 0.28 s), every trial at (26, -15)": (
+        "exp4_measured_start26_trials.csv", "exp4_measured_start26_seed1_trials.csv"),
 }
 _EPOCHS = re.compile(r"Epochs Number\s*=\s*(\d+)")
 

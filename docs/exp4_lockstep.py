@@ -14,7 +14,8 @@ restores the robot to (27, -15) after every trial) goes to the start of trial k;
 state replaces lmnav's where lmnav keeps one: the critic and actor (line k - 1), w1 (the log's
 ico_weight at the trial's first step), unit 0's moved centre (the first stored sample's input), the
 distance low-passes of T1 and T2 and the bearing low-pass of T3 (the log's xt at the trial's first
-step) and the held motor command (the code's last u of trial k - 1). Pending increments are
+step), the held motor command (the code's last u of trial k - 1) and the exploration's per-phase
+running extrema of V / 100 (rebuilt from the log's V). Pending increments are
 cleared. Exploration has almost vanished by trial 2: in the code's trials 2-9 of seeds 1-3, |eps| >
 1e-3 in 0-8 of the ~90 phase-0 steps before ICO acts, all of them at steps 11-18. So the trial is
 nearly deterministic in both; lmnav's sensor noise and those few steps are its own. The row of each trial: phase-0 steps, the step at which
@@ -23,7 +24,7 @@ centre 0) in both, |change| and their correlation; and the mean change of a alon
 phase-0 inputs of that trial. Because the phase-0 units also take phase-1 samples (the subgoal
 Gaussians overlap), a trial that goes on past S1 in one program and not in the other changes
 them differently for that reason alone; so the row also has the actor increment of the phase-0
-samples alone (input SD = 0: eta_a e phi(x) summed over the samples that pass the CACLA gate),
+samples alone (input SD = 0, or the phase of ``--phase``: eta_a e phi(x) summed over the samples that pass the CACLA gate),
 computed the same way from both programs' samples: their number, the gated ones, |increment|,
 correlation and mean along the code's phase-0 inputs.
 
@@ -42,7 +43,7 @@ import numpy as np
 
 FIELDS = ("seed_dir", "trial", "ph0_steps", "ph0_steps_code", "ico_step", "ico_step_code", "reached", "reached_code",
           "dA0", "dA0_code", "corr_A0", "da_path", "da_path_code", "samples0", "samples0_code", "gated0", "gated0_code",
-          "inc0", "inc0_code", "corr_inc0", "inc0_path", "inc0_path_code", "self_check")
+          "inc0", "inc0_code", "corr_inc0", "inc0_path", "inc0_path_code", "eps_abs", "eps_abs_code", "self_check")
 MAX_STEPS = 3000
 
 
@@ -89,6 +90,22 @@ def code_subgoal(d):
     return sd
 
 
+def code_extrema(log, k: int, n_phases: int, vmax0: float, vmin0: float):
+    """The code's per-phase running extrema of v = V_{t-1} / 100 before trial k, rebuilt from its log
+    (get_exploration sees the previous step's V and the current target's index)."""
+    vmax, vmin = np.full(n_phases, vmax0), np.full(n_phases, vmin0)
+    for e in sorted(log):
+        if e >= k:
+            break
+        d = log[e]
+        v, ph = d["Vt_old"] / 100.0, d["subgoal_xt3"].astype(int)
+        for j in np.unique(ph):
+            if 0 <= j < n_phases:
+                vmax[j] = max(vmax[j], v[ph == j].max())
+                vmin[j] = min(vmin[j], v[ph == j].min())
+    return vmax, vmin
+
+
 def corr(a, b):
     return float(np.corrcoef(a, b)[0, 1]) if np.std(a) > 0 and np.std(b) > 0 else float("nan")
 
@@ -113,7 +130,7 @@ def cmd_run(args) -> int:
     st = b.static
     body = make_body(st, "kinematic")
     step = loop.make_step(st, body)
-    to_trial, record = trial_runner(step, MAX_STEPS, extra=("u", "a", "x"))
+    to_trial, record = trial_runner(step, MAX_STEPS, extra=("u", "a", "x", "eps"))
     eta = float(cfg.learning.actor_lr)
     first = jax.jit(lambda s, p: step(s, p)[0])
 
@@ -136,9 +153,12 @@ def cmd_run(args) -> int:
         d, dprev = log[k], log[k - 1]
         ag, sens = s.agent, s.sensors
         f32 = jnp.float32
+        vmax, vmin = code_extrema(log, k, len(np.asarray(ag.expl.vmax)), float(cfg.exploration.vmax_init),
+                                  float(cfg.exploration.vmin_init))
         sv = s.replace(
             agent=ag.replace(w=jnp.asarray(np.stack([C[k - 1], A[k - 1]]), f32), pend=jnp.zeros_like(ag.pend),
-                             centre0=jnp.asarray(c0), ico=ag.ico.replace(w1=jnp.asarray(d["ico_weight"][0], f32))),
+                             centre0=jnp.asarray(c0), ico=ag.ico.replace(w1=jnp.asarray(d["ico_weight"][0], f32)),
+                             expl=ag.expl.replace(vmax=jnp.asarray(vmax, f32), vmin=jnp.asarray(vmin, f32))),
             sensors=sens.replace(dist_f=sens.dist_f.at[t1].set(d["xt0"][0] / 0.1).at[t2].set(d["xt1"][0] / 0.1),
                                  bearing=sens.bearing.at[t3].set(d["xt2"][0])),
             task=s.task.replace(motor_u=jnp.asarray(dprev["u_clipped"][-1], f32)))
@@ -149,7 +169,7 @@ def cmd_run(args) -> int:
         ico, ico_c = np.asarray(R["ico"][:n]), d["ico_out"]
         dA = np.asarray(through(sv, p, n + 1).agent.w[1], np.float64) - np.asarray(first(sv, p).agent.w[1], np.float64)
         dA_c = A[k] - A[k - 1]
-        m = (sd_c == 0) & (d["stepnumber"] > 0)
+        m = (sd_c == args.phase) & (d["stepnumber"] > 0)
         P = np.asarray(feats(jnp.asarray(np.stack([d["xt0"][m], d["xt1"][m], d["xt2"][m], d["subgoal_xt3"][m]], 1),
                                          f32))).astype(np.float64)
         rows.append(dict(seed_dir=sdir.name, trial=k, ph0_steps=int(np.argmax(sd >= 1)), ph0_steps_code=int(np.argmax(sd_c >= 1)),
@@ -162,16 +182,20 @@ def cmd_run(args) -> int:
         gated = np.diff(np.asarray(R["gated"][:n]), prepend=0) > 0
         xs, es = np.asarray(R["x"][:n]), np.asarray(R["e"][:n])
         i = np.flatnonzero(learn[1:]) + 1
-        i = i[xs[i - 1, -1] == 0]
+        i = i[xs[i - 1, -1] == args.phase]
         g = i[gated[i]]
         inc = eta * (np.asarray(feats(jnp.asarray(xs[g - 1], f32))).astype(np.float64).T @ es[g - 1]) if len(g) else np.zeros(st.grid.size)
         ia = np.flatnonzero(learn[1:] & gated[1:]) + 1  # every gated sample: must give lmnav's own change
         inc_all = eta * (np.asarray(feats(jnp.asarray(xs[ia - 1], f32))).astype(np.float64).T @ es[ia - 1])
         check = float(np.abs(inc_all - dA).max())
-        lc = (d["learn_block"] == 1) & (d["subgoal_sample_in3"] == 0)
+        lc = (d["learn_block"] == 1) & (d["subgoal_sample_in3"] == args.phase)
         gc = lc & (d["gate"] == 1)
         Xc = np.stack([d["sample_in0"][gc], d["sample_in1"][gc], d["sample_in2"][gc], d["subgoal_sample_in3"][gc]], 1)
         inc_c = eta * (np.asarray(feats(jnp.asarray(Xc, f32))).astype(np.float64).T @ d["sample_e"][gc]) if gc.any() else np.zeros(st.grid.size)
+        ph_l = (sd == args.phase) & (ico == 0)
+        ph_c = (sd_c == args.phase) & (ico_c == 0)
+        rows[-1].update(eps_abs=float(np.abs(np.asarray(R["eps"][:n])[ph_l]).mean()) if ph_l.any() else float("nan"),
+                        eps_abs_code=float(np.abs(d["eps_exploration_out"][ph_c]).mean()) if ph_c.any() else float("nan"))
         rows[-1].update(self_check=check, samples0=len(i), samples0_code=int(lc.sum()), gated0=len(g), gated0_code=int(gc.sum()),
                         inc0=float(np.abs(inc).sum()), inc0_code=float(np.abs(inc_c).sum()), corr_inc0=corr(inc, inc_c),
                         inc0_path=float((P @ inc).mean()), inc0_path_code=float((P @ inc_c).mean()))
@@ -199,7 +223,7 @@ def cmd_table(args) -> int:
         on = sum(abs(int(r["ico_step"]) - int(r["ico_step_code"])) <= 1 for r in rows)
         ratio = np.median([float(r["dA0"]) / float(r["dA0_code"]) for r in rows])
         ci = np.array([float(r["corr_inc0"]) for r in rows])
-        ri = np.median([float(r["inc0"]) / float(r["inc0_code"]) for r in rows])
+        ri = np.median([float(r["inc0"]) / float(r["inc0_code"]) for r in rows if float(r["inc0_code"]) > 0] or [np.nan])
         dp = np.median([float(r["inc0_path"]) - float(r["inc0_path_code"]) for r in rows])
         print(f"| {Path(f).name} | {len(rows)} | {on} | {np.nanmedian(c):+.2f} ({int(np.sum(c >= 0.9))}) | {ratio:.2f} | "
               f"{np.nanmedian(ci):+.2f} ({int(np.sum(ci >= 0.9))}) | {ri:.2f} | {dp:+.5f} |")
@@ -213,6 +237,8 @@ def main(argv=None) -> int:
     r.add_argument("seed_dir", type=Path)
     r.add_argument("--trials", default="2-9")
     r.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
+    r.add_argument("--phase", type=int, default=0,
+                   help="the samples' phase (input SD) for the increment columns, and the code's path of that phase")
     r.add_argument("--out", required=True)
     t = sub.add_parser("table")
     t.add_argument("csv", nargs="+")
