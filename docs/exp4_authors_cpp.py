@@ -265,10 +265,17 @@ def lmnav_headings(trials, overrides):
     return out
 
 
-def yaw(args) -> int:
-    files = sorted(args.rundir.glob("seed*/steplog.csv"), key=lambda p: int(re.sub(r"\D", "", p.parent.name) or 0))
+def steplog_files(rundir: Path, cmd: str):
+    """RUNDIR/seed<N>/steplog.csv in seed order; [] (with a message) when there is none."""
+    files = sorted(rundir.glob("seed*/steplog.csv"), key=lambda p: int(re.sub(r"\D", "", p.parent.name) or 0))
     if not files:
-        print(f"yaw: no seed*/steplog.csv under {args.rundir}", file=sys.stderr)
+        print(f"{cmd}: no seed*/steplog.csv under {rundir}", file=sys.stderr)
+    return files
+
+
+def yaw(args) -> int:
+    files = steplog_files(args.rundir, "yaw")
+    if not files:
         return 2
     trials, lines = [], []
     for f in files:
@@ -335,9 +342,8 @@ def fit_start_lag(path, v):
 
 
 def start(args) -> int:
-    files = sorted(args.rundir.glob("seed*/steplog.csv"), key=lambda p: int(re.sub(r"\D", "", p.parent.name) or 0))
+    files = steplog_files(args.rundir, "start")
     if not files:
-        print(f"start: no seed*/steplog.csv under {args.rundir}", file=sys.stderr)
         return 2
     xy, held = [], []
     for f in files:

@@ -47,11 +47,8 @@ FIELDS = ("seed_dir", "trial", "ph0_steps", "ph0_steps_code", "ico_step", "ico_s
 MAX_STEPS = 3000
 
 
-def parse_trials(s: str):
-    if "-" in s:
-        a, b = (int(t) for t in s.split("-"))
-        return list(range(a, b + 1))
-    return [int(t) for t in s.split(",")]
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from exp4_transfer import parse_trials  # noqa: E402  (the Exp. 4 docs scripts share it)
 
 
 def weights(path: Path):
@@ -114,7 +111,6 @@ def cmd_run(args) -> int:
     import jax
     import jax.numpy as jnp
 
-    sys.path.insert(0, str(Path(__file__).resolve().parent))
     from exp4_s1_pass import trial_runner
 
     from lmnav import experiment, loop, rbf
