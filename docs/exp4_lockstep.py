@@ -3,6 +3,7 @@ from the rebuilt code's own state at the start of its trial k, beside that trial
 
     python docs/exp4_lockstep.py run SEEDDIR --trials 2-9 [--set KEY=VALUE ...] --out CSV
     python docs/exp4_lockstep.py table CSV [CSV ...]
+    python docs/exp4_lockstep.py readout SEEDDIR [--trials 10,11,12,20]
 
 SEEDDIR is one seed of the step-log build of the authors' program (docs/exp4.md, "The authors'
 committed code, rebuilt"): ``steplog.csv`` (one row per control step, with the RL inputs xt0..2 and
@@ -27,6 +28,10 @@ them differently for that reason alone; so the row also has the actor increment 
 samples alone (input SD = 0, or the phase of ``--phase``: eta_a e phi(x) summed over the samples that pass the CACLA gate),
 computed the same way from both programs' samples: their number, the gated ones, |increment|,
 correlation and mean along the code's phase-0 inputs.
+
+``readout``: lmnav's RBF network (``lmnav.rbf.features`` with the moved unit 0, ``configs/exp4.yaml``'s
+grid) on the code's own inputs of every step of trial k (xt0..2 and the target index), with the
+code's weights of line k - 1, against the V and a that the code logged: the largest differences.
 
 ``table``: per CSV the median correlation and how many trials reach 0.9, beside the trials whose
 timing (ICO onset) matches.
@@ -226,6 +231,31 @@ def cmd_table(args) -> int:
     return 0
 
 
+def cmd_readout(args) -> int:
+    import jax
+    import jax.numpy as jnp
+
+    from lmnav import rbf
+    from lmnav.config import load_config
+    from lmnav.params import static_from_config
+
+    st = static_from_config(load_config("exp4"))
+    A, C = weights(args.seed_dir / "actor_Weights"), weights(args.seed_dir / "critic_Weights")
+    log = read_log(args.seed_dir / "steplog.csv")
+    c0 = first_sample_input(log)
+    feats = jax.jit(jax.vmap(lambda x: rbf.features(st.grid, x, jnp.asarray(c0))))
+    for k in parse_trials(args.trials):
+        d = log[k]
+        m = d["stepnumber"] > 0
+        P = np.asarray(feats(jnp.asarray(np.stack([d["xt0"][m], d["xt1"][m], d["xt2"][m], d["subgoal_xt3"][m]], 1),
+                                         jnp.float32))).astype(np.float64)
+        da, dv = np.abs(P @ A[k - 1] - d["actor_out_a"][m]), np.abs(P @ C[k - 1] - d["Vt"][m])
+        print(f"{args.seed_dir.name} trial {k}: {int(m.sum())} steps, max |a - a_code| {da.max():.2e} "
+              f"(|a_code| up to {np.abs(d['actor_out_a'][m]).max():.3f}), max |V - V_code| {dv.max():.2e} "
+              f"(|V_code| up to {np.abs(d['Vt'][m]).max():.2f})")
+    return 0
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python docs/exp4_lockstep.py", description=__doc__.split("\n")[0])
     sub = ap.add_subparsers(dest="cmd", required=True)
@@ -238,8 +268,11 @@ def main(argv=None) -> int:
     r.add_argument("--out", required=True)
     t = sub.add_parser("table")
     t.add_argument("csv", nargs="+")
+    ro = sub.add_parser("readout")
+    ro.add_argument("seed_dir", type=Path)
+    ro.add_argument("--trials", default="10,11,12,20")
     args = ap.parse_args(argv)
-    return cmd_run(args) if args.cmd == "run" else cmd_table(args)
+    return {"run": cmd_run, "table": cmd_table, "readout": cmd_readout}[args.cmd](args)
 
 
 if __name__ == "__main__":
