@@ -16,7 +16,9 @@ state replaces lmnav's where lmnav keeps one: the critic and actor (line k - 1),
 ico_weight at the trial's first step), unit 0's moved centre (the first stored sample's input), the
 distance low-passes of T1 and T2 and the bearing low-pass of T3 (the log's xt at the trial's first
 step), the held motor command (the code's last u of trial k - 1) and the exploration's per-phase
-running extrema of V / 100 (rebuilt from the log's V). Pending increments are
+running extrema of V / 100 (rebuilt from the log's V). ``--replace`` takes a subset of these (a
+diagnostic: which part of the program's state makes the trial the program's; ``critic``: the
+critic alone). Pending increments are
 cleared. Exploration has almost vanished by trial 2: in the code's trials 2-9 of seeds 1-3, |eps| >
 1e-3 in 0-8 of the ~90 phase-0 steps before ICO acts, all of them at steps 11-18. So the trial is
 nearly deterministic in both; lmnav's sensor noise and those few steps are its own. The row of each trial: phase-0 steps, the step at which
@@ -108,6 +110,16 @@ def code_extrema(log, k: int, n_phases: int, vmax0: float, vmin0: float):
     return vmax, vmin
 
 
+REPLACE = ("weights", "w1", "centre0", "extrema", "filters", "held")
+
+
+def _replace_list(v: str) -> str:
+    bad = set(v.split(",")) - set(REPLACE) - {"critic", "none"}
+    if bad:
+        raise argparse.ArgumentTypeError(f"unknown: {', '.join(sorted(bad))}")
+    return v
+
+
 def corr(a, b):
     return float(np.corrcoef(a, b)[0, 1]) if np.std(a) > 0 and np.std(b) > 0 else float("nan")
 
@@ -147,8 +159,8 @@ def cmd_run(args) -> int:
     s = loop.init_state(st, body, b.keys[0], p)
     rows = []
     for k in parse_trials(args.trials):
-        if k < 2 or k not in log or k - 1 not in log or k >= len(A):
-            print(f"trial {k}: not in the log or its weights (from 2 on)", file=sys.stderr)
+        if k < 1 or k not in log or k - 1 not in log or k >= len(A):
+            print(f"trial {k}: not in the log or its weights (from 1 on)", file=sys.stderr)
             return 2
         s = to_trial(s, p, k)
         d, dprev = log[k], log[k - 1]
@@ -156,13 +168,19 @@ def cmd_run(args) -> int:
         f32 = jnp.float32
         vmax, vmin = code_extrema(log, k, len(np.asarray(ag.expl.vmax)), float(cfg.exploration.vmax_init),
                                   float(cfg.exploration.vmin_init))
+        rep = set(args.replace.split(","))
+        w = np.asarray(ag.w)
+        if "weights" in rep or "critic" in rep:
+            w = np.stack([C[k - 1], A[k - 1] if "weights" in rep else w[1]])
         sv = s.replace(
-            agent=ag.replace(w=jnp.asarray(np.stack([C[k - 1], A[k - 1]]), f32), pend=jnp.zeros_like(ag.pend),
-                             centre0=jnp.asarray(c0), ico=ag.ico.replace(w1=jnp.asarray(d["ico_weight"][0], f32)),
-                             expl=ag.expl.replace(vmax=jnp.asarray(vmax, f32), vmin=jnp.asarray(vmin, f32))),
+            agent=ag.replace(
+                w=jnp.asarray(w, f32), pend=jnp.zeros_like(ag.pend) if rep & {"weights", "critic"} else ag.pend,
+                centre0=jnp.asarray(c0) if "centre0" in rep else ag.centre0,
+                ico=ag.ico.replace(w1=jnp.asarray(d["ico_weight"][0], f32)) if "w1" in rep else ag.ico,
+                expl=ag.expl.replace(vmax=jnp.asarray(vmax, f32), vmin=jnp.asarray(vmin, f32)) if "extrema" in rep else ag.expl),
             sensors=sens.replace(dist_f=sens.dist_f.at[t1].set(d["xt0"][0] / 0.1).at[t2].set(d["xt1"][0] / 0.1),
-                                 bearing=sens.bearing.at[t3].set(d["xt2"][0])),
-            task=s.task.replace(motor_u=jnp.asarray(dprev["u_clipped"][-1], f32)))
+                                 bearing=sens.bearing.at[t3].set(d["xt2"][0])) if "filters" in rep else sens,
+            task=s.task.replace(motor_u=jnp.asarray(dprev["u_clipped"][-1], f32)) if "held" in rep else s.task)
         R = jax.device_get(record(sv, p))
         starts = np.flatnonzero(R["start"])
         n = int(starts[1]) if len(starts) > 1 else MAX_STEPS
@@ -263,6 +281,9 @@ def main(argv=None) -> int:
     r.add_argument("seed_dir", type=Path)
     r.add_argument("--trials", default="2-9")
     r.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
+    r.add_argument("--replace", default=",".join(REPLACE), type=_replace_list,
+                   help="what of the program's state replaces lmnav's (a diagnostic: fewer than all): "
+                        + ", ".join(REPLACE) + "; critic = the critic alone")
     r.add_argument("--phase", type=int, default=0,
                    help="the samples' phase (input SD) for the increment columns, and the code's path of that phase")
     r.add_argument("--out", required=True)
