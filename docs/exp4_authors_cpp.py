@@ -165,21 +165,25 @@ DT = 0.04  # Exp. 4's control period (s)
 NK = 8  # steps of the free impulse response
 
 
-def read_steplog(path: Path):
-    """One dict of arrays per trial (E) of a step log: u, psi, stepnumber."""
-    cols = {"E": [], "stepnumber": [], "u_clipped": [], "robot_heading": []}
+def read_log(path: Path, columns=None):
+    """{trial E: {column: array}} of a step log, the trials in order; ``columns``: those only (None:
+    all). A row with an empty field among them (a stopped run's last line) is skipped."""
+    out = {}
     with open(path, newline="") as fh:
         for row in csv.DictReader(fh):
-            if any(row.get(k) in (None, "") for k in cols):  # the last line of a run that was stopped
+            keys = columns or list(row)
+            if any(row.get(k) in (None, "") for k in keys):
                 continue
-            for k in cols:
-                cols[k].append(float(row[k]))
-    a = {k: np.asarray(v) for k, v in cols.items()}
-    trials = []
-    for e in np.unique(a["E"]):
-        m = a["E"] == e
-        trials.append(dict(u=a["u_clipped"][m], psi=np.unwrap(a["robot_heading"][m]), step=a["stepnumber"][m]))
-    return trials
+            d = out.setdefault(int(float(row["E"])), {})
+            for k in keys:
+                d.setdefault(k, []).append(float(row[k]))
+    return {e: {k: np.asarray(v) for k, v in out[e].items()} for e in sorted(out)}
+
+
+def read_steplog(path: Path):
+    """One dict of arrays per trial (E) of a step log: u, psi, stepnumber."""
+    log = read_log(path, ("E", "stepnumber", "u_clipped", "robot_heading"))
+    return [dict(u=d["u_clipped"], psi=np.unwrap(d["robot_heading"]), step=d["stepnumber"]) for d in log.values()]
 
 
 def lag_impulse(tau: float, n: int = NK, dt: float = DT):
@@ -347,23 +351,14 @@ def start(args) -> int:
         return 2
     xy, held = [], []
     for f in files:
-        cols = {"E": [], "robot_x": [], "robot_y": [], "robot_heading": [], "u_clipped": []}
-        with open(f, newline="") as fh:
-            for row in csv.DictReader(fh):
-                if any(row.get(k) in (None, "") for k in cols):
-                    continue
-                for k in cols:
-                    cols[k].append(float(row[k]))
-        a = {k: np.asarray(v) for k, v in cols.items()}
         last = None
-        for e in np.unique(a["E"]):
-            m = a["E"] == e
+        for e, d in read_log(f, ("E", "robot_x", "robot_y", "robot_heading", "u_clipped")).items():
             if e >= 1:
-                xy.append((a["robot_x"][m], a["robot_y"][m]))
-                if last is not None and abs(last) > 0.02 and m.sum() > 12:
-                    h = np.unwrap(a["robot_heading"][m])
+                xy.append((d["robot_x"], d["robot_y"]))
+                if last is not None and abs(last) > 0.02 and len(d["E"]) > 12:
+                    h = np.unwrap(d["robot_heading"])
                     held.append((h[12] - h[0]) / (-4.33 * last * 12 * DT))
-            last = a["u_clipped"][m][-1]
+            last = d["u_clipped"][-1]
     path, v = start_paths(xy)
     tau = fit_start_lag(path, v)
     lines = [f"step logs: {len(files)} seeds, {len(xy)} trial starts (trials >= 1, >= 80 steps); steady speed {v:.3f} m/s"]

@@ -55,24 +55,13 @@ MAX_STEPS = 3000
 
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from exp4_transfer import parse_trials  # noqa: E402  (the Exp. 4 docs scripts share it)
+from exp4_authors_cpp import read_log  # noqa: E402  (the Exp. 4 docs scripts share them)
+from exp4_transfer import parse_trials  # noqa: E402
 
 
 def weights(path: Path):
     """Rows of a weight file (line r = after trial r)."""
     return np.array([[float(v) for v in ln.split()] for ln in path.read_text().splitlines() if ln.strip()])
-
-
-def read_log(path: Path):
-    """{trial: {column: array}} of a step log; rows with an empty field (a stopped run's last line) are skipped."""
-    with open(path, newline="") as fh:
-        rows = [r for r in csv.DictReader(fh) if all(v not in (None, "") for v in r.values())]
-    out = {}
-    for r in rows:
-        d = out.setdefault(int(float(r["E"])), {})
-        for k, v in r.items():
-            d.setdefault(k, []).append(float(v))
-    return {e: {k: np.asarray(v) for k, v in d.items()} for e, d in out.items()}
 
 
 def first_sample_input(log):

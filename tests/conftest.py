@@ -3,6 +3,7 @@ import os
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
 os.environ.setdefault("XLA_PYTHON_CLIENT_PREALLOCATE", "false")
 
+import importlib.util
 import subprocess
 import sys
 from pathlib import Path
@@ -10,6 +11,16 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
+
+
+def docs_script(name: str):
+    """A script of docs/ (``docs/<name>.py``), imported as a module (the docs scripts are no package)."""
+    spec = importlib.util.spec_from_file_location(name, ROOT / "docs" / f"{name}.py")
+    m = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(m)
+    return m
+
+
 # a tiny study for CLI tests: 2 seeds per condition, 6 trials, small chunks
 TINY = ["--seeds", "2", "--set", "learning.epoch_cap=6", "--chunk-steps", "3000"]
 

@@ -1,18 +1,11 @@
 """docs/exp4_authors_cpp.py reads the rebuilt C++ runs' output files (no simulation)."""
 
-import importlib.util
-from pathlib import Path
-
 import numpy as np
-
-ROOT = Path(__file__).resolve().parents[1]
+from conftest import docs_script
 
 
 def _mod():
-    spec = importlib.util.spec_from_file_location("exp4_authors_cpp", ROOT / "docs" / "exp4_authors_cpp.py")
-    m = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(m)
-    return m
+    return docs_script("exp4_authors_cpp")
 
 
 def test_read_runs_tells_converged_capped_and_unfinished(tmp_path):

@@ -1,18 +1,11 @@
 """docs/exp4_lockstep.py: reading the rebuilt code's step log (no C++ and no lmnav run here)."""
 
-import importlib.util
-from pathlib import Path
-
 import numpy as np
-
-ROOT = Path(__file__).resolve().parents[1]
+from conftest import docs_script
 
 
 def _mod():
-    spec = importlib.util.spec_from_file_location("exp4_lockstep", ROOT / "docs" / "exp4_lockstep.py")
-    m = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(m)
-    return m
+    return docs_script("exp4_lockstep")
 
 
 def test_log_reading_first_sample_subgoal_and_extrema(tmp_path):
