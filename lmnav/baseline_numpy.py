@@ -116,8 +116,9 @@ def _to_local(c, cs, sn, px, py):
     return cs * dx + sn * dy, -sn * dx + cs * dy
 
 
-def cast_rays(boxes, origins, dirs, ranges):
-    """Hit length of each ray (R,), clipped to its range; boxes = _obstacle_arrays(...)."""
+def cast_rays(boxes, origins, dirs, ranges, inside="zero"):
+    """Hit length of each ray (R,), clipped to its range; boxes = _obstacle_arrays(...); ``inside``:
+    a ray starting inside a box hits at 0 ("zero") or where it leaves the box ("exit", ODE's rule)."""
     c, h, cs, sn = boxes
     ox, oy = _to_local(c[None], cs[None], sn[None], origins[:, None, 0], origins[:, None, 1])
     dx = cs[None] * dirs[:, None, 0] + sn[None] * dirs[:, None, 1]
@@ -138,7 +139,10 @@ def cast_rays(boxes, origins, dirs, ranges):
     ly, hy = slab(oy, dy, h[None, :, 1])
     tmin, tmax = np.maximum(lx, ly), np.minimum(hx, hy)
     hit = tmax >= np.maximum(tmin, F32(0))
-    t = np.where(hit, np.maximum(tmin, F32(0)), big)
+    if inside == "exit":
+        t = np.where(hit, np.where(tmin < F32(0), tmax, tmin), big)
+    else:
+        t = np.where(hit, np.maximum(tmin, F32(0)), big)
     return np.minimum(np.min(t, axis=1), ranges)
 
 
@@ -430,7 +434,8 @@ class NumpyAgent:
         ox = x + cp * self.ray_off[:, 0] - sp * self.ray_off[:, 1]
         oy = y + sp * self.ray_off[:, 0] + cp * self.ray_off[:, 1]
         th = psi + self.ray_ang
-        lengths = cast_rays(self.boxes, np.stack([ox, oy], -1), np.stack([np.cos(th), np.sin(th)], -1), self.ranges)
+        lengths = cast_rays(self.boxes, np.stack([ox, oy], -1), np.stack([np.cos(th), np.sin(th)], -1), self.ranges,
+                            st.ray_inside)
         ray_vals = np.maximum(F32(0), (self.ranges - lengths) / self.ranges)
         # noise, bearings, distances, low-passes
         n = self.nl
@@ -641,15 +646,26 @@ class NumpyAgent:
         nx = self.x + v * np.cos(self.psi) * F32(st.dt)
         ny = self.y + v * np.sin(self.psi) * F32(st.dt)
         psi = F32(self.psi + om * F32(st.dt))
+        d = F32(st.contact_depth)  # the collision disc sits d behind the centre along the heading
+
+        def disc(x, y, h):
+            return (x, y) if not st.contact_depth else (F32(x - d * np.cos(h)), F32(y - d * np.sin(h)))
+
         if st.contact_turn:
-            wx, wy, touching = inward_normal(self.boxes, nx, ny, st.body_radius)
+            wx, wy, touching = inward_normal(self.boxes, *disc(nx, ny, psi), st.body_radius)
             if touching:
                 sin_phi = F32(np.cos(self.psi) * wy - np.sin(self.psi) * wx)
                 psi = F32(psi + p["robot.contact_turn_rate"] * sin_phi * go * F32(st.dt))
+        (x0, y0), (x1, y1) = disc(self.x, self.y, self.psi), disc(nx, ny, psi)
         if st.collision == "slide":
-            self.x, self.y = slide(self.boxes, self.x, self.y, nx, ny, st.body_radius)
-        elif not collides(self.boxes, nx, ny, st.body_radius):
-            self.x, self.y = F32(nx), F32(ny)
+            sx, sy = slide(self.boxes, x0, y0, x1, y1, st.body_radius)
+        elif not collides(self.boxes, x1, y1, st.body_radius):
+            sx, sy = F32(x1), F32(y1)
+        else:
+            sx, sy = x0, y0
+        if st.contact_depth:
+            sx, sy = F32(sx + d * np.cos(psi)), F32(sy + d * np.sin(psi))
+        self.x, self.y = sx, sy
         self.psi = psi
 
 

@@ -117,6 +117,13 @@ class RobotCfg:
                              "once, and is 0 after every teleport; 0 = none (instant yaw). Exp. 4: 0.04, the yaw "
                              "response of the authors' rebuilt simulation (docs/fidelity.md)")
     body_radius: float = _f(0.5, lo=0.0, lo_open=True, doc="collision radius (m)")
+    contact_depth: float = _f(0.0, lo=0.0, hi=1.0,
+                              doc="kinematic backend: the collision disc (radius body_radius) sits this far (m) "
+                                  "behind the body centre along the heading, so the front sinks that much further "
+                                  "into an obstacle it drives into head-on (the centre stops body_radius - "
+                                  "contact_depth from the face) and no further at its side; 0 = the disc is "
+                                  "centred. Exp. 4: 0.05, the stop distance of the authors' rebuilt simulation "
+                                  "(docs/fidelity.md)")
     collision: str = _f("slide", choices=("stop", "slide"),
                         doc="a step into a wall/box: slide (keep the tangential part) or stop (stay put)")
     contact_turn_rate: float = _f(0.0, lo=0.0, hi=10.0,
@@ -136,6 +143,11 @@ class RobotCfg:
 class SensorsCfg:
     bearing_filter: float = _f(lo=0.0, hi=1.0, doc="low-pass gain g: y <- g*y + (1-g)*x")
     ray_filter: float = _f(lo=0.0, hi=1.0)
+    ray_inside: str = _f("zero", choices=("zero", "exit"),
+                         doc="what an IR ray that starts inside a wall/box sees: zero = it hits at length 0 "
+                             "(value 1); exit = it hits where it leaves the obstacle, as ODE's ray-box test does "
+                             "(nothing if the obstacle is thicker than the ray's range). Exp. 4: exit "
+                             "(docs/fidelity.md)")
     component_filter: float = _f(0.0, lo=0.0, hi=1.0, doc="AMOS body-frame component low-pass")
     distance_filter: float = _f(0.0, lo=0.0, hi=1.0, doc="low-pass gain of the d~ signal")
     distance_filter_reset: bool = _f(True, doc="zero d~ at every trial start (spec §1.10 does not list it)")
@@ -529,6 +541,8 @@ def validate(cfg: Config) -> Config:
             raise ConfigError(f"arena.boxes[{i}].size: both sides must be > 0")
     _check_targets(a)
     r = cfg.robot.body_radius
+    if cfg.robot.contact_depth >= r:
+        raise ConfigError(f"robot.contact_depth: {cfg.robot.contact_depth} must be < robot.body_radius ({r})")
     poses = [("robot.start", cfg.robot.start)] + ([("robot.reset", cfg.robot.reset)] if cfg.robot.reset else [])
     for key, (x0, y0, _) in poses:
         if not (a.x_range[0] + r <= x0 <= a.x_range[1] - r and a.y_range[0] + r <= y0 <= a.y_range[1] - r):

@@ -134,6 +134,8 @@ class Static:
     reset_step_evaluations: int  # exploration evaluations in a trial's first step (2: the NIMM reset branch)
     dt: float
     body_radius: float
+    contact_depth: float  # the kinematic body's collision disc sits this far (m) behind its centre
+    ray_inside: str  # "zero" | "exit": what a ray starting inside an obstacle sees (sensors.ray_inside)
     collision: str  # "stop" | "slide"
     contact_turn: bool  # the kinematic body turns towards an obstacle it pushes into (robot.contact_turn_rate > 0)
     speed_lag: bool  # the kinematic body's drive follows the command with a lag (robot.speed_lag > 0)
@@ -206,6 +208,8 @@ def static_from_config(cfg: Config) -> Static:
         reset_step_evaluations=cfg.exploration.reset_step_evaluations,
         dt=cfg.robot.dt,
         body_radius=cfg.robot.body_radius,
+        contact_depth=cfg.robot.contact_depth,
+        ray_inside=cfg.sensors.ray_inside,
         collision=cfg.robot.collision,
         contact_turn=cfg.robot.contact_turn_rate > 0,
         speed_lag=cfg.robot.speed_lag > 0,

@@ -195,17 +195,20 @@ def test_exp3_parity_wall_contact_turn():
     assert counts["failures"] >= 1 and counts["punished"] > 0
 
 
-@pytest.mark.parametrize("turn_lag", ["config", "0"])
+@pytest.mark.parametrize("turn_lag", ["config", "0", "contact0"])
 def test_exp4_parity_new_keys(turn_lag):
     # Exp. 4: start 2 m west of S1 heading towards the NE tip of box b0 (ICO range and reflex,
     # the -2 punishment, a ray failure), then the reset pose (26, -15) and phase timeouts (S1's
     # ICO range, lock within L and release), 0.1 * d~ inputs, the unclipped actor
     # sample, the extra exploration evaluation in each reset step, Vmax/Vmin from +-0.01, the yaw
-    # lag ("0": the instant yaw)
-    ov = ["reward.phase_timeout=120", "robot.start=[21, -4.5, 200]"] + ([] if turn_lag == "config" else ["robot.turn_lag=0"])
+    # lag ("0": the instant yaw), the collision disc behind the centre and the rays' ODE rule inside
+    # an obstacle ("contact0": a centred disc, rays inside hit at 0)
+    off = {"config": [], "0": ["robot.turn_lag=0"], "contact0": ["robot.contact_depth=0", "sensors.ray_inside=zero"]}
+    ov = ["reward.phase_timeout=120", "robot.start=[21, -4.5, 200]"] + off[turn_lag]
     st, p, body, s = _setup("exp4", ov, seed=4, w_scale=0.3, epoch=1)
     assert st.reset_step_evaluations == 2 and st.sample_unclipped and st.reset_pose != st.start
-    assert st.turn_lag == (turn_lag == "config")
+    assert st.turn_lag == (turn_lag != "0")
+    assert (st.contact_depth, st.ray_inside) == ((0.0, "zero") if turn_lag == "contact0" else (0.05, "exit"))
     # pending sums: 60 steps of -2 punishment add |delta phi| terms of ~2 that partly cancel; the
     # window and the dense sums round differently by ~1e-5 of those magnitudes (max |pend| ~7)
     diff, counts = _run_parity(st, p, body, s, 500, pend_atol=1e-4)

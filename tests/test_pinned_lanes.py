@@ -26,8 +26,13 @@ CASES = {
     "exp3": ("exp3", 2, ["learning.epoch_cap=4"]),
     # Exp. 4 before its two measured robot constants (robot.turn_lag 0, robot.speed_lag 0.05):
     # pinned from branch exp4 (f5d5807's code, the 60-seed call's), so the keys' off state is that code
-    "exp4_f5d5807": ("exp4", 2, ["learning.epoch_cap=2", "robot.turn_lag=0", "robot.speed_lag=0.05"]),
-    # configs/exp4.yaml as it is (turn_lag 0.04, speed_lag 0.28 since 973ba13): re-pinned there
+    "exp4_f5d5807": ("exp4", 2, ["learning.epoch_cap=2", "robot.turn_lag=0", "robot.speed_lag=0.05",
+                                 "robot.contact_depth=0", "sensors.ray_inside=zero"]),
+    # Exp. 4 before the contact keys (robot.contact_depth 0, sensors.ray_inside zero): the pin of
+    # 1b88d8a's configs/exp4.yaml, so the keys' off state is that code
+    "exp4_1b88d8a": ("exp4", 2, ["learning.epoch_cap=2", "robot.contact_depth=0", "sensors.ray_inside=zero"]),
+    # configs/exp4.yaml as it is (turn_lag 0.04, speed_lag 0.28 since 973ba13; contact_depth 0.05 and
+    # ray_inside exit since this commit): re-pinned there
     "exp4": ("exp4", 2, ["learning.epoch_cap=2"]),
 }
 

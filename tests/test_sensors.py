@@ -306,3 +306,49 @@ def test_speed_lag_restarts_at_rest_after_a_teleport():
             break
     assert bool(s.task.reset_pending), "the robot should have failed at the box"
     assert drives[-1] == 0.0 and max(drives) > 0.9  # it had reached full speed before the teleport
+
+
+def test_ray_inside_exit_hand_computed():
+    """sensors.ray_inside: a ray starting inside a box hits at 0 ("zero") or where it leaves the box
+    ("exit", ODE's dCollideRayBox). Box centred at (10, 0), 4 x 2 m."""
+    from lmnav import baseline_numpy as bn
+
+    ob = _box_obstacle((10.0, 0.0), (4.0, 2.0), 0.0)
+    o = jnp.array([[9.0, 0.0], [9.0, 0.0], [9.0, 0.0], [5.0, 0.0], [10.0, 0.5]])
+    d = jnp.array([[1.0, 0.0], [0.0, 1.0], [1.0, 0.0], [1.0, 0.0], [-math.sqrt(0.5), math.sqrt(0.5)]])
+    ranges = jnp.array([5.0, 5.0, 2.0, 5.0, 5.0])
+    # inside: 3 m to the east face, 1 m to the north face, the east face beyond a 2 m range (no
+    # hit), from outside the entry at 3 m either way, diagonally to the north face 0.5 sqrt(2)
+    want = {"zero": [0.0, 0.0, 0.0, 3.0, 0.0], "exit": [3.0, 1.0, 2.0, 3.0, 0.5 * math.sqrt(2)]}
+    boxes = bn._obstacle_arrays(ob)
+    for rule, w in want.items():
+        L = geometry.cast_rays(ob, o, d, ranges, rule)
+        np.testing.assert_allclose(L, w, atol=1e-5, err_msg=rule)
+        np.testing.assert_allclose(bn.cast_rays(boxes, np.asarray(o), np.asarray(d), np.asarray(ranges), rule), w,
+                                   atol=1e-5, err_msg=rule)
+    assert load_config("exp1").sensors.ray_inside == "zero" and load_config("exp4").sensors.ray_inside == "exit"
+
+
+@pytest.mark.parametrize("depth", [0.0, 0.05])
+def test_contact_depth_stop_distance_hand_computed(depth):
+    """robot.contact_depth: the collision disc sits that far behind the centre, so a body driving
+    into a wall stops with its centre 0.5 - depth cos(incidence) from the face (head-on:
+    0.45 for 0.05), and turning in place there never lets the disc into the wall. Exp. 1's north
+    wall face at y = 16."""
+    cfg = load_config("exp1", [f"robot.contact_depth={depth}"])
+    st, p = static_from_config(cfg), params_from_config(cfg).env
+    body = loop.make_body(st)
+    step = jax.jit(lambda s, u: body.step(s, jnp.float32(u), jnp.float32(1.0), p))
+    for inc_deg in (0.0, 60.0):
+        s = body.init().replace(x=jnp.float32(0.0), y=jnp.float32(15.0), psi=jnp.float32(math.radians(90.0 - inc_deg)))
+        for _ in range(150):
+            s = step(s, 0.0)
+            assert abs(float(s.x)) < 10.0  # still against the same wall, clear of the corners
+        gap = 16.0 - float(s.y)
+        assert gap == pytest.approx(0.5 - depth * math.cos(math.radians(inc_deg)), abs=2e-4), inc_deg
+    for _ in range(60):  # turn on the spot against the wall (u = 1: clockwise), still driving
+        s = step(s, 1.0)
+        cx, cy = float(s.x) - depth * math.cos(float(s.psi)), float(s.y) - depth * math.sin(float(s.psi))
+        assert 16.0 - cy >= 0.5 - 1e-4
+    with pytest.raises(Exception, match="robot.contact_depth"):
+        load_config("exp1", ["robot.contact_depth=0.5"])

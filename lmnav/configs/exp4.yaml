@@ -53,12 +53,14 @@ robot:
   start: [27, -15, 90]        # trial #0, heading north
   reset: [26, -15, 90]        # every later trial: the original code's place() (spec exp4 §4.1, [inferred])
   body_radius: 0.5
+  contact_depth: 0.05         # m: the centre stops 0.45 m from a face it drives into head-on, as in the authors' rebuilt simulation (0.053 measured; docs/fidelity.md)
   noise: 0.05
   noise_coef: 0.9
 
 sensors:
   bearing_filter: 0.95
   ray_filter: 0.99            # tau 100 steps = 4 s
+  ray_inside: exit            # a ray starting inside a wall/box sees it from its far side, as ODE's (docs/fidelity.md)
   distance_filter: 0.95       # d~ of the RL distance inputs
   distance_filter_reset: false
 

@@ -57,10 +57,13 @@ def _to_local(c, cs, sn, px, py):
     return cs * dx + sn * dy, -sn * dx + cs * dy
 
 
-def cast_rays(obs: Obstacles, origins, dirs, ranges):
+def cast_rays(obs: Obstacles, origins, dirs, ranges, inside: str = "zero"):
     """Hit length of each ray (clipped to its range); origins, dirs: (R, 2), ranges: (R,).
 
-    A ray starting inside a box hits at length 0.
+    ``inside``: what a ray that starts inside a box sees. "zero": it hits at length 0. "exit": it
+    hits where it leaves the box, as ODE's ray-box test does (dCollideRayBox: the entry if it is
+    ahead of the origin, else the exit), so a ray starting inside a box thicker than its range
+    sees nothing (sensors.ray_inside, docs/fidelity.md).
     """
     c, h, cs, sn = obs.arrays(origins.dtype)
     ox, oy = _to_local(c[None], cs[None], sn[None], origins[:, None, 0], origins[:, None, 1])
@@ -82,7 +85,10 @@ def cast_rays(obs: Obstacles, origins, dirs, ranges):
     ly, hy_ = slab(oy, dy, h[None, :, 1])
     tmin, tmax = jnp.maximum(lx, ly), jnp.minimum(hx_, hy_)
     hit = tmax >= jnp.maximum(tmin, 0.0)
-    t = jnp.where(hit, jnp.maximum(tmin, 0.0), big)
+    if inside == "exit":
+        t = jnp.where(hit, jnp.where(tmin < 0.0, tmax, tmin), big)
+    else:
+        t = jnp.where(hit, jnp.maximum(tmin, 0.0), big)
     return jnp.minimum(jnp.min(t, axis=1), ranges)
 
 

@@ -19,6 +19,9 @@ With ``turn_lag`` the yaw rate is not instant either: omega follows the commande
 heading moves by omega's exact mean over the control step; omega is 0 after every teleport. (The
 authors' rebuilt NIMM simulation turns with this lag: tau_w = 0.04 s at Delta t = 0.04 s,
 docs/fidelity.md.)
+With ``contact_depth`` the collision disc sits that far behind the centre along the heading: the
+front of the body sinks into an obstacle it drives into head-on, as the authors' soft ODE contact
+lets the NIMM's nose do (docs/fidelity.md); collisions move the disc, the centre follows it.
 """
 
 from __future__ import annotations
@@ -63,6 +66,8 @@ class KinematicBody:
     speed_lag: bool = False  # the drive follows the command with time constant params.speed_lag (s)
     reset_pose: tuple | None = None  # pose of every teleport (robot.reset); None: the start pose
     turn_lag: bool = False  # the yaw rate follows the command with time constant params.turn_lag (s)
+    contact_depth: float = 0.0  # the collision disc sits this far (m) behind the centre, along the heading
+    ray_inside: str = "zero"  # a ray starting inside an obstacle: "zero" (length 0) or "exit" (geometry.cast_rays)
 
     def init(self, key=None) -> KinState:
         x, y, h = self.start
@@ -92,18 +97,31 @@ class KinematicBody:
         if self.contact_turn:
             # a legged body walking into a wall is turned to face it (measured on the MJX hexapod):
             # yaw towards the inward contact normal at rate * sin(angle from heading to it)
-            wx, wy, touching = geometry.inward_normal(self.obstacles, nx, ny, self.body_radius)
+            wx, wy, touching = geometry.inward_normal(self.obstacles, *self._disc(nx, ny, psi), self.body_radius)
             sin_phi = jnp.cos(state.psi) * wy - jnp.sin(state.psi) * wx
             psi = psi + jnp.where(touching, params.contact_turn_rate * sin_phi * go * self.dt, 0.0)
+        # collisions move the disc: from where it was to where the new pose puts it
+        x0, y0 = self._disc(state.x, state.y, state.psi)
+        x1, y1 = self._disc(nx, ny, psi)
         if self.collision == "slide":
-            sx, sy = geometry.slide(self.obstacles, state.x, state.y, nx, ny, self.body_radius)
-            return KinState(sx, sy, psi, drive, omega)
-        blocked = geometry.collides(self.obstacles, nx, ny, self.body_radius)
-        return KinState(jnp.where(blocked, state.x, nx), jnp.where(blocked, state.y, ny), psi, drive, omega)
+            sx, sy = geometry.slide(self.obstacles, x0, y0, x1, y1, self.body_radius)
+        else:
+            blocked = geometry.collides(self.obstacles, x1, y1, self.body_radius)
+            sx, sy = jnp.where(blocked, x0, x1), jnp.where(blocked, y0, y1)
+        if self.contact_depth:
+            # the centre, contact_depth ahead of the disc (a blocked step turns the body about the disc)
+            sx, sy = sx + self.contact_depth * jnp.cos(psi), sy + self.contact_depth * jnp.sin(psi)
+        return KinState(sx, sy, psi, drive, omega)
+
+    def _disc(self, x, y, psi):
+        """Centre of the collision disc for a body centre (x, y) and heading psi."""
+        if not self.contact_depth:
+            return x, y
+        return x - self.contact_depth * jnp.cos(psi), y - self.contact_depth * jnp.sin(psi)
 
     def pose(self, state: KinState):
         return state.x, state.y, state.psi
 
     def ray_lengths(self, state: KinState):
         o, d = geometry.ray_world(self.pose(state), self.rays.offsets, self.rays.angles)
-        return geometry.cast_rays(self.obstacles, o, d, jnp.asarray(self.rays.ranges, o.dtype))
+        return geometry.cast_rays(self.obstacles, o, d, jnp.asarray(self.rays.ranges, o.dtype), self.ray_inside)

@@ -280,7 +280,11 @@ class MJXNimmBody:
         dist, _ = jax.vmap(lambda p, v: mjx.ray(self.model, state, p, v, geomgroup=self._group,
                                                 bodyexclude=self.body_id))(pnt, vec)
         length = jnp.where(dist < 0.0, self._ranges, jnp.minimum(dist, self._ranges))
-        return jnp.where(self._inside_obstacle(o2[:, 0], o2[:, 1]), 0.0, length)
+        if self.static.ray_inside == "exit":  # ODE's rule: where the ray leaves the obstacle
+            inner = geometry.cast_rays(self.static.obstacles, o2, d2, self._ranges, "exit")
+        else:
+            inner = 0.0
+        return jnp.where(self._inside_obstacle(o2[:, 0], o2[:, 1]), inner, length)
 
     def _inside_obstacle(self, px, py):
         """True where a point (m) lies inside a wall/box footprint (a sensor pressed into it:

@@ -18,7 +18,8 @@ from lmnav.params import Static
 def _kinematic(static: Static):
     return KinematicBody(static.obstacles, static.rays, static.start, static.dt, static.body_radius,
                          static.collision, static.contact_turn, static.speed_lag, reset_pose=static.reset_pose,
-                         turn_lag=static.turn_lag)
+                         turn_lag=static.turn_lag, contact_depth=static.contact_depth,
+                         ray_inside=static.ray_inside)
 
 
 @dataclass(frozen=True)
