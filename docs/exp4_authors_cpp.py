@@ -69,6 +69,12 @@ LMNAV = {  # lmnav's 60-seed calls, two key sets each (docs/exp4.md, "Results" a
         "exp4_measured_reset27_trials.csv", "exp4_measured_reset27_seed1_trials.csv"),
     "lmnav 0f682d6 (yaw lag + start 0.28 s), every trial at (26, -15)": (
         "exp4_measured_start26_trials.csv", "exp4_measured_start26_seed1_trials.csv"),
+    "lmnav dffce3f (+ contact depth 0.05 m, rays' ODE rule), reset (26, -15) (default)": (
+        "exp4_contact_trials.csv", "exp4_contact_seed1_trials.csv"),
+    "lmnav dffce3f (+ contact depth 0.05 m, rays' ODE rule), reset (27, -15) (the rebuilt code's)": (
+        "exp4_contact_reset27_trials.csv", "exp4_contact_reset27_seed1_trials.csv"),
+    "lmnav dffce3f (+ contact depth 0.05 m, rays' ODE rule), every trial at (26, -15)": (
+        "exp4_contact_start26_trials.csv", "exp4_contact_start26_seed1_trials.csv"),
 }
 _EPOCHS = re.compile(r"Epochs Number\s*=\s*(\d+)")
 

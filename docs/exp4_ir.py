@@ -15,6 +15,10 @@ the agent's noise), the controller's side sums and their low-passes.
         per trial that ended by an IR failure: how far the centre is from the obstacle it pushes
         into when it stops and at the failure, the angle of incidence, the front and side rays,
         and how many steps the punishment (a low-pass > 0.5) came before the failure (> 0.8)
+    python docs/exp4_ir.py lmnav --lanes 0,1,2 --steps N [--seed K] [--set KEY=VALUE ...] --out PREFIX
+        lmnav's own lanes written as logs of the same format (PREFIX_lane<N>.csv), for ``contacts``
+    python docs/exp4_ir.py table LABEL=CSV [LABEL=CSV ...]
+        the ``contacts`` CSVs side by side: medians per angle of incidence, walls and boxes apart
 """
 
 from __future__ import annotations
@@ -272,6 +276,34 @@ def cmd_lmnav(args) -> int:
     return 0
 
 
+BINS = ((0, 10), (10, 20), (20, 30), (30, 45), (45, 60), (60, 90))
+
+
+def cmd_table(args) -> int:
+    """Medians per angle of incidence, walls and boxes apart, of ``contacts`` CSVs, side by side."""
+    print(f"{'':<34}{'':>6}" + "".join(f"{f'{lo}-{hi} deg':>18}" for lo, hi in BINS))
+    print(f"{'':<34}{'':>6}" + "".join(f"{'n pun front stop':>18}" for _ in BINS))
+    for spec in args.csvs:
+        label, _, path = spec.rpartition("=")
+        rows = list(csv.DictReader(open(path)))
+        for what, keep in (("walls", lambda r: int(r["obstacle"]) < 4), ("boxes", lambda r: int(r["obstacle"]) >= 4)):
+            sel = [r for r in rows if keep(r)]
+            inc = np.array([abs(float(r["incidence_deg"])) for r in sel])
+            cells = []
+            for lo, hi in BINS:
+                m = (inc >= lo) & (inc < hi)
+                if not m.any():
+                    cells.append(f"{'-':>18}")
+                    continue
+                med = [np.median([float(r[k]) for r, ok in zip(sel, m) if ok])
+                       for k in ("punished", "front_at_failure", "dist_at_stop")]
+                cells.append(f"{int(m.sum()):>5} {med[0]:>3.0f} {med[1]:>4.2f} {med[2]:.3f}")
+            print(f"{(label or path)[:34]:<34}{what:>6}" + "".join(cells))
+    print("n: IR failures; pun: punished steps before the failure; front: the two front rays at the failure; stop:"
+          " the centre's distance (m) from the face when it stops (medians)")
+    return 0
+
+
 def _write(path, rows):
     if not path or not rows:
         return
@@ -297,8 +329,10 @@ def main(argv=None) -> int:
     lm.add_argument("--steps", type=int, default=40000)
     lm.add_argument("--set", action="append", default=[])
     lm.add_argument("--out", required=True, help="path prefix: OUT_lane<N>.csv")
+    tb = sub.add_parser("table")
+    tb.add_argument("csvs", nargs="+", help="LABEL=CSV (or CSV) files written by contacts --out")
     args = ap.parse_args(argv)
-    return {"check": cmd_check, "contacts": cmd_contacts, "lmnav": cmd_lmnav}[args.cmd](args)
+    return {"check": cmd_check, "contacts": cmd_contacts, "lmnav": cmd_lmnav, "table": cmd_table}[args.cmd](args)
 
 
 if __name__ == "__main__":
