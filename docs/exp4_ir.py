@@ -17,6 +17,8 @@ the agent's noise), the controller's side sums and their low-passes.
         and how many steps the punishment (a low-pass > 0.5) came before the failure (> 0.8)
     python docs/exp4_ir.py lmnav --lanes 0,1,2 --steps N [--seed K] [--set KEY=VALUE ...] --out PREFIX
         lmnav's own lanes written as logs of the same format (PREFIX_lane<N>.csv), for ``contacts``
+    python docs/exp4_ir.py mjx [--steps 200] [--set KEY=VALUE ...]
+        the MJX NIMM and the kinematic body driven head-on into a box face: stop distance, front rays
     python docs/exp4_ir.py table LABEL=CSV [LABEL=CSV ...]
         the ``contacts`` CSVs side by side: medians per angle of incidence, walls and boxes apart
 """
@@ -276,6 +278,42 @@ def cmd_lmnav(args) -> int:
     return 0
 
 
+def cmd_mjx(args) -> int:
+    """The MJX NIMM (and the kinematic body) driven straight into the south face of box b3 (y = 7.5)
+    at x = 26 from y = 4, heading north, u = 0: per step the centre's distance from the face and
+    the two front rays' values (sensors.ray_inside of configs/exp4.yaml, exit)."""
+    import jax
+    import jax.numpy as jnp
+
+    from lmnav.config import load_config
+    from lmnav.envs.physics import make_body
+    from lmnav.params import params_from_config, static_from_config
+
+    cfg = load_config("exp4", ["robot.start=[26, 4, 90]", "robot.reset=null"] + list(args.set))
+    st, p = static_from_config(cfg), params_from_config(cfg).env
+    ranges = jnp.asarray(st.rays.ranges, jnp.float32)
+    for physics in ("kinematic", "mjx"):
+        body = make_body(st, physics)
+
+        def run(s0):
+            def f(s, _):
+                x, y, psi = body.pose(s)
+                vals = jnp.maximum(0.0, (ranges - body.ray_lengths(s)) / ranges)
+                return body.step(s, jnp.float32(0.0), jnp.float32(1.0), p), jnp.stack([x, y, psi, vals[0], vals[1]])
+            return jax.lax.scan(f, s0, None, length=args.steps)[1]
+
+        out = np.asarray(jax.jit(run)(body.init()))
+        gap = 7.5 - out[:, 1]
+        v = np.diff(out[:, 1]) / st.dt
+        top = int(np.argmax(v))
+        k = top + int(np.argmax(v[top:] < 0.3)) + 1  # the first step below 0.3 m/s after full speed
+        print(f"{physics:>9}: stops at step {k}, {gap[k]:.3f} m from the face; over steps {k}-{args.steps - 1}: "
+              f"distance {gap[k:].min():.3f}-{gap[k:].max():.3f} m (median {np.median(gap[k:]):.3f}), "
+              f"front rays {np.median(out[k:, 3]):.3f} / {np.median(out[k:, 4]):.3f} (median), "
+              f"heading drift {np.degrees(out[-1, 2] - out[0, 2]):+.2f} deg")
+    return 0
+
+
 BINS = ((0, 10), (10, 20), (20, 30), (30, 45), (45, 60), (60, 90))
 
 
@@ -329,10 +367,14 @@ def main(argv=None) -> int:
     lm.add_argument("--steps", type=int, default=40000)
     lm.add_argument("--set", action="append", default=[])
     lm.add_argument("--out", required=True, help="path prefix: OUT_lane<N>.csv")
+    mj = sub.add_parser("mjx")
+    mj.add_argument("--steps", type=int, default=200)
+    mj.add_argument("--set", action="append", default=[])
     tb = sub.add_parser("table")
     tb.add_argument("csvs", nargs="+", help="LABEL=CSV (or CSV) files written by contacts --out")
     args = ap.parse_args(argv)
-    return {"check": cmd_check, "contacts": cmd_contacts, "lmnav": cmd_lmnav, "table": cmd_table}[args.cmd](args)
+    return {"check": cmd_check, "contacts": cmd_contacts, "lmnav": cmd_lmnav, "mjx": cmd_mjx,
+            "table": cmd_table}[args.cmd](args)
 
 
 if __name__ == "__main__":
