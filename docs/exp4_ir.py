@@ -39,8 +39,8 @@ from exp4_authors_cpp import read_log  # noqa: E402  (the Exp. 4 docs scripts sh
 # The program's rays in the body frame (forward, left), from fourwheeledrpos.cpp with size 1:
 # width 0.5, length 0.5; front origins at length/2 + width/2 - width/60 on the capsule's axis,
 # +-width/10 to the side, turned +-pi/10; side origins at +-width/2 (the second one width/6 lower),
-# turned pi/4 and pi/6. Channel order of the sensor bank: front (i = -1, +1), right-hand...
-# the log decides which side is which (see ``check``).
+# turned pi/4 and pi/6. Channels 4-11 of the sensor bank, in lmnav's names: front right, front
+# left, left 45, left 30, the two rear rays (unused), right 45, right 30 (``check`` confirms it).
 CPP_CHANNELS = ("ir4", "ir5", "ir6", "ir7", "ir10", "ir11")  # ir8, ir9: the rear rays
 PUNISH, FAIL = 0.5, 0.8  # IR low-pass thresholds (spec exp4 §4.7)
 HEAD_ON = 10.0  # deg: a contact whose heading is within this of the face's inward normal
@@ -55,42 +55,22 @@ def body_of(overrides):
 
 
 def boxes(body):
-    """(centre (B, 2), half (B, 2), cos (B,), sin (B,)) of every wall and box, float64."""
-    o = body.obstacles
-    yaw = np.asarray(o.yaw, np.float64)
-    return np.asarray(o.centre, np.float64), np.asarray(o.half, np.float64), np.cos(yaw), np.sin(yaw)
+    """The walls' and boxes' arrays of the NumPy oracle (lmnav.baseline_numpy), for its caster."""
+    from lmnav import baseline_numpy as bn
+
+    return bn._obstacle_arrays(body.obstacles)
 
 
 def ray_hits(box, origins, dirs, ranges, inside: str):
-    """Hit length of each ray (N, R) against every box, ``inside`` the rule for a ray that starts
-    inside a box: "zero" (lmnav's geometry.cast_rays: length 0) or "exit" (ODE's dCollideRayBox:
-    the ray hits where it leaves the box). Lengths beyond a ray's range: no hit (= range).
-    origins, dirs: (N, R, 2)."""
-    c, h, cs, sn = box
-    ox = origins[..., None, 0] - c[:, 0]
-    oy = origins[..., None, 1] - c[:, 1]
-    lx, ly = cs * ox + sn * oy, -sn * ox + cs * oy
-    dx = cs * dirs[..., None, 0] + sn * dirs[..., None, 1]
-    dy = -sn * dirs[..., None, 0] + cs * dirs[..., None, 1]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        t1x, t2x = (-h[:, 0] - lx) / dx, (h[:, 0] - lx) / dx
-        t1y, t2y = (-h[:, 1] - ly) / dy, (h[:, 1] - ly) / dy
-    big = 1e9
-    inx, iny = np.abs(lx) <= h[:, 0], np.abs(ly) <= h[:, 1]
-    lox = np.where(dx == 0, np.where(inx, -big, big), np.minimum(t1x, t2x))
-    hix = np.where(dx == 0, np.where(inx, big, -big), np.maximum(t1x, t2x))
-    loy = np.where(dy == 0, np.where(iny, -big, big), np.minimum(t1y, t2y))
-    hiy = np.where(dy == 0, np.where(iny, big, -big), np.maximum(t1y, t2y))
-    lo, hi = np.maximum(lox, loy), np.minimum(hix, hiy)
-    hit = (hi >= np.maximum(lo, 0.0))
-    start_in = lo < 0
-    if inside == "zero":
-        t = np.where(start_in, 0.0, lo)
-    else:
-        t = np.where(start_in, hi, lo)
-    t = np.where(hit, t, big)
-    t = np.where(t > ranges[:, None], big, t)
-    return np.minimum(t.min(-1), ranges), (start_in & hit & (hi >= 0)).any(-1)
+    """(length, starts inside) of each ray (N, R) against every box: the NumPy oracle's caster
+    (baseline_numpy.cast_rays, lmnav's geometry.cast_rays mirrored) over all N x R rays, ``inside``
+    its rule for a ray that starts inside a box ("zero" or ODE's "exit"). origins, dirs: (N, R, 2)."""
+    from lmnav import baseline_numpy as bn
+
+    n, r = origins.shape[:2]
+    ln = bn.cast_rays(box, origins.reshape(-1, 2), dirs.reshape(-1, 2), np.tile(ranges, n), inside).reshape(n, r)
+    dx, dy = bn._offsets(box, origins[..., 0, None], origins[..., 1, None])  # zero inside a box
+    return ln, ((dx == 0) & (dy == 0)).any(-1)
 
 
 def world_rays(x, y, psi, offsets, angles):
@@ -165,13 +145,12 @@ def cmd_check(args) -> int:
 
 
 def contact(box, x, y, psi):
-    """Per step: distance from the centre to the nearest obstacle, and the angle (deg) between the
-    heading and the inward normal of that obstacle (0 = head-on)."""
-    c, h, cs, sn = box
-    ox, oy = x[:, None] - c[:, 0], y[:, None] - c[:, 1]
-    lx, ly = cs * ox + sn * oy, -sn * ox + cs * oy
-    dx = lx - np.clip(lx, -h[:, 0], h[:, 0])
-    dy = ly - np.clip(ly, -h[:, 1], h[:, 1])
+    """Per step: distance from the centre to the nearest obstacle, the angle (deg) between the
+    heading and the inward normal of that obstacle (0 = head-on), and the obstacle's index."""
+    from lmnav import baseline_numpy as bn
+
+    _, _, cs, sn = box
+    dx, dy = bn._offsets(box, x[:, None], y[:, None])  # from each obstacle's closest point, its frame
     dist = np.hypot(dx, dy)
     k = dist.argmin(-1)
     i = np.arange(len(x))
